@@ -1,0 +1,171 @@
+"""Starting and stopping the graph's processes, isolated in their own ROS domain (no rclpy).
+
+Executables are found exactly as ``ros2 run`` finds them: the package's prefix from the ament
+index (``AMENT_PREFIX_PATH``), then ``lib/<package>/<executable>``. Each process gets its own
+process group and is stopped by its PID: SIGINT to the group, then SIGKILL after a grace period.
+Domains are leased with a lock file, so concurrent runs and tests on one machine never share one.
+"""
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+DOMAIN_RANGE = range(1, 101)  # 0 is the default domain of everyone else on the machine
+_LOCK_DIR = Path(tempfile.gettempdir()) / "servo_emulator_domains"
+
+
+class GraphError(RuntimeError):
+    """A one-line reason why the graph could not be started or did not finish."""
+
+
+class DomainLease:
+    """Exclusive use of one ROS_DOMAIN_ID on this machine while the lease is held."""
+
+    def __init__(self, preferred: int | None = None) -> None:
+        _LOCK_DIR.mkdir(exist_ok=True)
+        candidates = [preferred] if preferred is not None else list(DOMAIN_RANGE)
+        start = os.getpid() % len(candidates)
+        for domain in candidates[start:] + candidates[:start]:
+            handle = open(_LOCK_DIR / f"{domain}.lock", "w")
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                handle.close()
+                continue
+            self.domain_id, self._handle = domain, handle
+            return
+        raise GraphError(f"no free ROS domain in {candidates[0]}..{candidates[-1]}")
+
+    def release(self) -> None:
+        self._handle.close()
+
+    def __enter__(self) -> "DomainLease":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def graph_environment(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of every process of one graph: its domain, localhost-only discovery,
+    and this install's prefix on AMENT_PREFIX_PATH (the wheels do not set it)."""
+    env = dict(os.environ if base is None else base)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        prefixes.insert(0, sys.prefix)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class _QuotedStrings(yaml.SafeDumper):
+    """Strings always quoted: rcl's YAML parser reads a bare ``y`` or ``on`` as a boolean."""
+
+
+_QuotedStrings.add_representer(
+    str, lambda dumper, value: dumper.represent_scalar("tag:yaml.org,2002:str", value, style='"'))
+
+
+def write_parameters_file(path: Path, parameters: dict) -> Path:
+    """A ``ros__parameters`` file for every node of the process (``/**``).
+
+    Empty lists are left out: rcl's parser cannot type them, and a node reads an array it was
+    not given as empty.
+    """
+    kept = {k: v for k, v in parameters.items() if v != []}
+    path.write_text(yaml.dump({"/**": {"ros__parameters": kept}}, Dumper=_QuotedStrings,
+                              sort_keys=True))
+    return path
+
+
+def resolve_executable(package: str, executable: str) -> Path:
+    """``<prefix of package>/lib/<package>/<executable>``, as ``ros2 run`` resolves it."""
+    try:
+        prefix = get_package_prefix(package)
+    except (PackageNotFoundError, KeyError, ValueError, OSError) as exc:
+        raise GraphError(f"package '{package}' not found on AMENT_PREFIX_PATH: {exc}") from None
+    path = Path(prefix) / "lib" / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise GraphError(f"no executable '{executable}' in package '{package}' ({path})")
+    return path
+
+
+@dataclass
+class NodeProcess:
+    """One running executable of the graph, with its log file."""
+
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+    _log: object = field(repr=False, default=None)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def exit_code(self) -> int | None:
+        return self.popen.poll()
+
+    def log_tail(self, lines: int = 5) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+    def stop(self, grace_s: float = 5.0) -> int:
+        """SIGINT to the process group, SIGKILL after ``grace_s``; returns the exit code."""
+        if self.popen.poll() is None:
+            _signal_group(self.popen.pid, signal.SIGINT)
+            try:
+                self.popen.wait(grace_s)
+            except subprocess.TimeoutExpired:
+                _signal_group(self.popen.pid, signal.SIGKILL)
+                self.popen.wait()
+        if self._log is not None:
+            self._log.close()
+        return self.popen.returncode
+
+
+def _signal_group(pid: int, sig: int) -> None:
+    try:
+        os.killpg(pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def start_node(name: str, package: str, executable: str, env: dict[str, str], log_dir: Path,
+               params_file: Path | None = None, extra_args: list[str] | None = None
+               ) -> NodeProcess:
+    """Start ``ros2 run <package> <executable>`` equivalently, in a process group of its own."""
+    path = resolve_executable(package, executable)
+    args = [str(path), *(extra_args or [])]
+    if params_file is not None:
+        args += ["--ros-args", "--params-file", str(params_file)]
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f"{name}.log"
+    log = open(log_path, "wb")
+    popen = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+    return NodeProcess(name, popen, log_path, log)
+
+
+def stop_all(processes: list[NodeProcess], grace_s: float = 5.0) -> None:
+    """Stop every process: SIGINT to all at once, then wait; SIGKILL what is left."""
+    for p in processes:
+        if p.exit_code() is None:
+            _signal_group(p.pid, signal.SIGINT)
+    deadline = time.monotonic() + grace_s
+    for p in processes:
+        p.stop(max(0.0, deadline - time.monotonic()))

@@ -1,0 +1,113 @@
+"""``experiment-runner`` / ``ros2 run experiment_runner runner``: one experiment through the graph.
+
+Examples::
+
+    experiment-runner --controller pdf --output results/try
+    experiment-runner --experiment my_experiment.yaml --output results/try
+    experiment-runner --controller smc --set plant.fidelity=analytical \\
+        --set controller_parameters.k1=32 --set trajectory.cycles=1 --output results/try
+    experiment-runner --controller external --set external_package=my_pkg \\
+        --set external_executable=my_controller --output results/try
+    experiment-runner --repeat results/try/bags/cyclic --output results/again
+
+Exit codes: 0 the run completed; 1 the run failed (the reason is printed, the bag is closed and
+complete up to the failure); 2 the configuration is invalid (nothing was started).
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import yaml
+
+from experiment_runner.bag.reader import iter_messages
+from experiment_runner.experiment import Experiment
+from experiment_runner.graph import RunOptions, run_experiment
+from experiment_runner.processes import GraphError
+from experiment_runner.recorder import CONFIGURATION_TOPIC
+
+
+def _assign(data: dict, dotted: str, text: str) -> None:
+    """``--set a.b.c=value``: value parsed as YAML (numbers, booleans, lists)."""
+    key, _, rest = dotted.partition(".")
+    if not rest or key not in ("plant", "controller_parameters", "trajectory"):
+        data[dotted] = yaml.safe_load(text)
+        return
+    data.setdefault(key, {})
+    data[key][rest] = yaml.safe_load(text)
+
+
+def configuration_of(bag: Path) -> dict:
+    """The configuration a bag of this runner carries (its latched configuration message)."""
+    for item in iter_messages(bag, [CONFIGURATION_TOPIC]):
+        return json.loads(item.message.data)
+    raise ValueError(f"{bag}: no {CONFIGURATION_TOPIC} message; not a bag of this runner")
+
+
+def build_experiment(args: argparse.Namespace) -> Experiment:
+    if args.repeat:
+        data = configuration_of(Path(args.repeat))["experiment"]
+    elif args.experiment:
+        data = Experiment.from_file(Path(args.experiment)).to_dict()
+    else:
+        data = {"name": args.name or f"{args.controller}_run", "controller": args.controller}
+    if args.controller and (args.repeat or args.experiment):
+        data["controller"] = args.controller
+    if args.name:
+        data["name"] = args.name
+    for item in args.set or []:
+        if "=" not in item:
+            raise ValueError(f"--set {item}: expected key=value")
+        _assign(data, *item.split("=", 1))
+    return Experiment.from_dict(data)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="experiment-runner", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--experiment", help="experiment YAML file")
+    p.add_argument("--repeat", help="a bag recorded by this runner: run its configuration again")
+    p.add_argument("--controller", help="smc, pdf, or external (overrides the file)")
+    p.add_argument("--name", help="experiment name (the bag's folder name)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override one setting, e.g. plant.drive.force_limit_n=200")
+    p.add_argument("--output", default="results/runs", help="folder for bags/ and logs/")
+    p.add_argument("--window-steps", type=int, default=RunOptions.window_steps,
+                   help="flow control window between the plant and the recorder")
+    p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the complete configuration as JSON and exit")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if "--ros-args" in argv:
+        argv = argv[:argv.index("--ros-args")]
+    args = parser().parse_args(argv)
+    if not (args.experiment or args.repeat or args.controller):
+        args.controller = "pdf"
+    try:
+        experiment = build_experiment(args)
+    except (ValueError, OSError, KeyError) as exc:
+        print(f"experiment-runner: invalid experiment: {exc}", file=sys.stderr)
+        return 2
+    if args.print_config:
+        print(json.dumps(experiment.to_dict(), indent=2, sort_keys=True))
+        return 0
+    output = Path(args.output)
+    options = RunOptions(window_steps=args.window_steps, compression=args.compression,
+                         show_progress=not args.quiet)
+    try:
+        result = run_experiment(experiment, output / "bags" / experiment.name,
+                                output / "logs" / experiment.name, options)
+    except GraphError as exc:
+        print(f"experiment-runner: {exc}", file=sys.stderr)
+        return 1
+    print(f"{experiment.name}: {result.steps} steps in {result.wall_s:.1f} s -> {result.bag}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Plant side of the servo emulator: platform models, emulated drives and the plant node."""

@@ -1,0 +1,187 @@
+"""The plant node: the emulated platform and drives, stepped in lockstep with a controller.
+
+Publishes /clock and /platform/state once per control period and advances when the command
+stamped with that state's time arrives on /servo/command (see platform_sim.lockstep). Drive
+states (servo on/off, emergency stop, alarm reset) are services; the drive state, alarms and the
+counts of rejected commands are on /diagnostics.
+"""
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64
+from std_srvs.srv import SetBool, Trigger
+
+from platform_sim import contract, messages
+from platform_sim.config import PlantConfig
+from platform_sim.lockstep import LockstepProtocol
+from platform_sim.machine import PlantFault
+from platform_sim.node_main import spin_node
+from platform_sim.ros_parameters import ParameterSet
+
+HARDWARE_ID = "emulated_platform"
+
+
+class PlantNode(Node):
+    def __init__(self) -> None:
+        super().__init__("platform_sim")
+        self.params = ParameterSet(self, PlantConfig)
+        self.config: PlantConfig = self.params.value
+        loop = self.config.loop
+        self.machine = self.config.build_machine()
+        self.measurement = self.machine.reset(self.config.initial_position)
+        self.protocol = LockstepProtocol(self.machine.period_ns, loop.recorder_window_steps,
+                                         loop.max_steps)
+        self.servo_enabled = True
+        self.alarm = ""  # non-empty: the drives are disabled until reset
+        self.last_reason = ""
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._waiting_since = time.monotonic()
+        self._last_handshake = 0.0
+
+        depth = max(10, loop.recorder_window_steps + 10)
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, qos)
+        self.state_pub = self.create_publisher(JointState, contract.STATE_TOPIC, qos)
+        self.diag_pub = self.create_publisher(messages.DiagnosticArray,
+                                              contract.DIAGNOSTICS_TOPIC, 10)
+        self.create_subscription(JointState, contract.COMMAND_TOPIC, self._on_command, qos)
+        self.create_subscription(UInt64, contract.RECORDER_ACK_TOPIC, self._on_ack, qos)
+        self.create_service(SetBool, "/platform/servo_on", self._on_servo_on)
+        self.create_service(Trigger, "/platform/emergency_stop", self._on_emergency_stop)
+        self.create_service(Trigger, "/platform/reset_alarm", self._on_reset_alarm)
+        self.create_timer(0.02, self._on_tick, clock=self._wall)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
+        self._state_msgs = self._step0_msgs = self._messages_for(self.measurement)
+        self._publish_if_allowed()
+        self._last_handshake = time.monotonic()
+        self.get_logger().info(
+            f"{self.config.fidelity} plant, period {loop.period_s * 1e3:g} ms, "
+            f"{'lockstep' if loop.lockstep else 'free-running'}, "
+            f"recorder window {loop.recorder_window_steps or 'off'}")
+
+    # -- the loop ------------------------------------------------------------------------
+    def _messages_for(self, m: contract.PlatformMeasurement):
+        return messages.clock_message(m.time_ns), messages.state_message(m)
+
+    def _publish_if_allowed(self) -> None:
+        if self.alarm or not self.protocol.may_publish():
+            return
+        clock_msg, state_msg = self._state_msgs
+        self.clock_pub.publish(clock_msg)
+        self.state_pub.publish(state_msg)
+        self.protocol.mark_published()
+        self._waiting_since = time.monotonic()
+
+    def _reject(self, reason: str, detail: str) -> None:
+        self.protocol.counts[reason] += 1
+        self.last_reason = f"{reason}: {detail}"
+        if self.protocol.counts[reason] == 1:
+            self.get_logger().warning(f"rejected a command ({self.last_reason})")
+            self._publish_diagnostics()
+
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            stamp_ns, forces = messages.parse_command(msg)
+        except messages.BadMessage as exc:
+            self._reject("malformed_command", str(exc))
+            return
+        kind = self.protocol.classify_command(stamp_ns)
+        if kind != "current":
+            self._reject(kind, f"stamp {stamp_ns} ns while at step {self.protocol.step}")
+            return
+        if self.alarm:
+            self.protocol.counts["ignored_in_alarm"] += 1
+            return
+        if not self.servo_enabled:
+            forces = np.zeros(2)
+        try:
+            self.measurement = self.machine.advance(forces)
+        except ValueError as exc:
+            self._reject("invalid_command", str(exc))
+            return
+        except PlantFault as exc:
+            self._raise_alarm(f"plant fault at step {self.protocol.step}: {exc}")
+            return
+        self.protocol.advanced()
+        self.protocol.counts["applied_commands"] += 1
+        if self.protocol.finished:
+            self.get_logger().info(f"finished {self.protocol.step} steps")
+            self._publish_diagnostics()
+            return
+        self._state_msgs = self._messages_for(self.measurement)
+        self._publish_if_allowed()
+
+    def _on_ack(self, msg: UInt64) -> None:
+        self.protocol.acknowledge(msg.data)
+        self._publish_if_allowed()
+
+    def _on_tick(self) -> None:
+        now = time.monotonic()
+        if self.protocol.in_handshake:
+            if not self.alarm and now - self._last_handshake >= self.config.loop.handshake_interval_s:
+                self._last_handshake = now
+                clock_msg, state_msg = self._step0_msgs
+                self.clock_pub.publish(clock_msg)
+                self.state_pub.publish(state_msg)
+            return
+        if (self.protocol.awaiting_command and not self.alarm
+                and now - self._waiting_since > self.config.loop.command_timeout_s):
+            self._raise_alarm(f"watchdog: no command for step {self.protocol.step} within "
+                              f"{self.config.loop.command_timeout_s:g} s (controller stopped "
+                              "or hung)")
+
+    # -- drive states ----------------------------------------------------------------------
+    def _raise_alarm(self, cause: str) -> None:
+        self.alarm = cause
+        self.get_logger().error(f"drives disabled: {cause}")
+        self._publish_diagnostics()
+
+    def _on_servo_on(self, request: SetBool.Request, response: SetBool.Response):
+        self.servo_enabled = bool(request.data)
+        response.success, response.message = True, f"servo {'on' if request.data else 'off'}"
+        self._publish_diagnostics()
+        return response
+
+    def _on_emergency_stop(self, request: Trigger.Request, response: Trigger.Response):
+        self.servo_enabled = False
+        self._raise_alarm("emergency stop")
+        response.success, response.message = True, "emergency stop: drives disabled"
+        return response
+
+    def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
+        cleared, self.alarm = self.alarm, ""
+        self.servo_enabled = True
+        self._waiting_since = time.monotonic()
+        response.success = True
+        response.message = f"cleared: {cleared}" if cleared else "no alarm"
+        self._publish_if_allowed()
+        self._publish_diagnostics()
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        if self.alarm:
+            level, text = "ERROR", self.alarm
+        elif self.protocol.finished:
+            level, text = "OK", f"finished {self.protocol.step} steps"
+        elif self.last_reason:
+            level, text = "WARN", f"rejected commands; last: {self.last_reason}"
+        else:
+            level, text = "OK", "servo on" if self.servo_enabled else "servo off"
+        values = {"step": self.protocol.step, "sim_time_ns": self.protocol.stamp_ns,
+                  "servo_enabled": self.servo_enabled, "alarm": self.alarm or "none",
+                  "finished": self.protocol.finished, **dict(self.protocol.counts)}
+        status = messages.status("platform_sim: drives", HARDWARE_ID, level, text, values)
+        self.diag_pub.publish(messages.diagnostics_message(self.protocol.stamp_ns, [status]))
+
+
+def main(args: list[str] | None = None) -> int:
+    return spin_node(PlantNode, "platform_sim", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

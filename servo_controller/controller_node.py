@@ -1,0 +1,156 @@
+"""What every controller node of the graph does around its control law.
+
+Each command answers one state message and carries its stamp: no ``now()`` and no timer in the
+loop, so the loop runs at whatever speed the plant steps it and is deterministic. A repeated
+state (the plant re-sends step 0 at start-up) gets the same command again without running the law
+twice. Gain changes are validated and take effect between two control periods. Malformed states
+are rejected and counted; a state that stops coming raises a STALE/ERROR diagnostic; the node
+never publishes a non-finite force.
+"""
+import time
+from collections import Counter
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from platform_sim import contract, messages
+from platform_sim.ros_parameters import ParameterSet
+from servo_controller.messages import trajectory_from_message
+from servo_controller.registry import CONTROLLERS, ControllerSpec
+
+
+class ControllerNode(Node):
+    """A built-in control law (servo_controller.registry) behind the graph's topic contract.
+
+    The law has ``compute(measurement, reference) -> forces``, ``set_parameters(params)`` and
+    optionally ``alarms`` (active alarm names) and ``warnings`` (design warnings).
+    """
+
+    def __init__(self, spec: ControllerSpec) -> None:
+        super().__init__(spec.node_name,
+                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.declare_parameter("period_s", 1e-3, ParameterDescriptor(
+            description="control period, the plant's [s]", read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=1e-5, to_value=0.1)]))
+        self.declare_parameter("stale_state_timeout_s", 2.0, ParameterDescriptor(
+            description="wall-clock time without a state before the state is reported stale "
+                        "[s]", floating_point_range=[FloatingPointRange(from_value=0.01,
+                                                                        to_value=3600.0)]))
+        self.params = ParameterSet(self, spec.params_cls)
+        self.law = spec.build(self.params.value, self.get_parameter("period_s").value)
+        self._pending_params = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.trajectory = None
+        self.counts: Counter = Counter()
+        self.last_reason = ""
+        self._last_stamp_ns = -1
+        self._last_command: JointState | None = None
+        self._last_state_wall = None
+        self._stale = False
+
+        control = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.command_pub = self.create_publisher(JointState, contract.COMMAND_TOPIC, control)
+        self.diag_pub = self.create_publisher(messages.DiagnosticArray,
+                                              contract.DIAGNOSTICS_TOPIC, 10)
+        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state, control)
+        self.create_subscription(JointTrajectory, contract.TRAJECTORY_TOPIC,
+                                 self._on_trajectory, latched)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.1, self._check_stale, clock=wall)
+        self.create_timer(1.0, self._publish_diagnostics, clock=wall)
+        for warning in getattr(self.law, "warnings", ()):
+            self.get_logger().warning(warning)
+
+    def _on_set_parameters(self, params: list[Parameter]):
+        result, value = self.params.validate_change(params)
+        if result.successful and value is not None:
+            self._pending_params = value  # applied before the next control period
+        return result
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            self.trajectory = trajectory_from_message(msg)
+        except messages.BadMessage as exc:
+            self._reject("bad_trajectory", str(exc))
+            return
+        self.get_logger().info(
+            f"reference: {len(msg.points)} points, {self.trajectory.duration_ns / 1e9:g} s")
+
+    def _reject(self, reason: str, detail: str) -> None:
+        self.counts[reason] += 1
+        self.last_reason = f"{reason}: {detail}"
+        if self.counts[reason] == 1:
+            self.get_logger().warning(f"rejected ({self.last_reason})")
+            self._publish_diagnostics()
+
+    def _on_state(self, msg: JointState) -> None:
+        self._last_state_wall = time.monotonic()
+        if self._stale:
+            self._stale = False
+            self._publish_diagnostics()
+        stamp_ns = messages.to_ns(msg.header.stamp)
+        if stamp_ns == self._last_stamp_ns and self._last_command is not None:
+            self.command_pub.publish(self._last_command)  # a repeat: the same answer again
+            self.counts["repeated_states"] += 1
+            return
+        if stamp_ns < self._last_stamp_ns:
+            self._reject("out_of_order_state", f"stamp {stamp_ns} after {self._last_stamp_ns}")
+            return
+        if self.trajectory is None:
+            self.counts["states_before_trajectory"] += 1
+            return
+        try:
+            measurement = messages.parse_state(msg)
+        except messages.BadMessage as exc:
+            self._reject("malformed_state", str(exc))
+            return
+        if self._pending_params is not None:
+            self.law.set_parameters(self._pending_params)
+            self._pending_params = None
+        try:
+            forces = self.law.compute(measurement, self.trajectory.sample(stamp_ns))
+            command = messages.command_message(stamp_ns, forces)
+        except ValueError as exc:
+            self._reject("non_finite_output", str(exc))
+            return
+        self.command_pub.publish(command)
+        self._last_stamp_ns, self._last_command = stamp_ns, command
+        self.counts["commands"] += 1
+
+    def _check_stale(self) -> None:
+        timeout = self.get_parameter("stale_state_timeout_s").value
+        if (self._last_state_wall is not None and not self._stale
+                and time.monotonic() - self._last_state_wall > timeout):
+            self._stale = True
+            self.get_logger().error(f"stale state: none for {timeout:g} s; publishing nothing")
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        alarms = sorted(getattr(self.law, "alarms", ()))
+        if self._stale:
+            level, text = "ERROR", "stale state: the plant stopped publishing"
+        elif alarms:
+            level, text = "ERROR", "alarm: " + ", ".join(alarms)
+        elif self.trajectory is None:
+            level, text = "WARN", "waiting for the reference trajectory"
+        elif self.last_reason:
+            level, text = "WARN", f"rejected input; last: {self.last_reason}"
+        else:
+            level, text = "OK", "running"
+        values = {"last_stamp_ns": self._last_stamp_ns, **dict(self.counts)}
+        status = messages.status(f"{self.get_name()}: controller", self.get_name(), level,
+                                 text, values)
+        stamp = max(self._last_stamp_ns, 0)
+        self.diag_pub.publish(messages.diagnostics_message(stamp, [status]))
+
+
+def make_controller_node(name: str):
+    """A factory for ``spin_node``: the node of the built-in controller ``name``."""
+    return lambda: ControllerNode(CONTROLLERS[name])
