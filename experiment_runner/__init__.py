@@ -1,0 +1,1 @@
+"""Experiment runner of the servo-emulation toolkit: runs, records and analyses experiments."""

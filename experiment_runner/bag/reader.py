@@ -1,0 +1,536 @@
+"""Read rosbag2 MCAP bag folders: decoded messages in log-time order, or a run as numpy arrays.
+
+Works on bags written by BagWriter and by `ros2 bag record -s mcap` (compressed or not,
+chunked or not, split into several files, MCAP sequence 0). A file whose writer was
+killed (no summary, torn tail) is read up to its last intact record, with a warning:
+repair_bag makes it complete.
+"""
+import heapq
+import io
+import json
+import os
+import struct
+import warnings
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from operator import itemgetter
+from pathlib import Path, PurePath
+from typing import Any, NamedTuple
+
+import numpy as np
+import yaml
+from mcap.data_stream import ReadDataStream
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.summary import Summary
+from mcap_ros2.decoder import DecoderFactory
+
+from experiment_runner.bag.writer import METADATA_FILE
+from platform_sim import contract
+
+CONFIGURATION_TOPIC = "/experiment/configuration"  # std_msgs/String, JSON, latched
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEADER = struct.Struct("<BQ")
+_FOOTER_RECORD_SIZE = 9 + 20
+_FOOTER_OPCODE = 0x02
+
+
+class BagMessage(NamedTuple):
+    topic: str
+    log_time_ns: int
+    message: Any  # as decoded by mcap_ros2 (attribute access like the ROS message)
+
+
+def read_metadata(folder: Path | str) -> dict | None:
+    """The bag's metadata.yaml content (under rosbag2_bagfile_information), if it has one."""
+    path = Path(folder) / METADATA_FILE
+    if not path.is_file():
+        return None
+    return yaml.safe_load(path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+
+
+def _split_index(path: Path) -> tuple[int, str]:
+    stem = path.stem
+    suffix = stem.rpartition("_")[2]
+    return (int(suffix) if suffix.isdigit() else -1, stem)
+
+
+def bag_files(folder: Path | str) -> list[Path]:
+    """The bag's MCAP files in recording order: those metadata.yaml lists, then any other
+    (a recorder killed before writing metadata.yaml) by split index."""
+    folder = Path(folder)
+    metadata = read_metadata(folder) or {}
+    # Old rosbag2 versions stored paths with the folder prefixed: keep the name only.
+    listed = [folder / PurePath(p).name for p in metadata.get("relative_file_paths") or []]
+    unlisted = sorted(set(folder.glob("*.mcap")) - set(listed), key=_split_index)
+    return listed + unlisted
+
+
+def is_complete(path: Path) -> bool:
+    """True if the MCAP file ends with a footer and the closing magic (its writer closed it)."""
+    with open(path, "rb") as stream:
+        size = os.fstat(stream.fileno()).st_size
+        if size < len(MCAP_MAGIC) * 2 + _FOOTER_RECORD_SIZE:
+            return False
+        stream.seek(size - len(MCAP_MAGIC) - _FOOTER_RECORD_SIZE)
+        tail = stream.read()
+    opcode, length = _RECORD_HEADER.unpack_from(tail)
+    return opcode == _FOOTER_OPCODE and length == 20 and tail.endswith(MCAP_MAGIC)
+
+
+class IntactRecords:
+    """Records of an MCAP file in file order, each with the chunk it came from (or None).
+
+    Iteration stops quietly at the first record that is incomplete or does not parse (a
+    chunk whose decompression or CRC check fails included): everything yielded is exactly
+    what was written. Chunk records themselves are not yielded, their contents are.
+    `intact_bytes` is then the length of the file's intact part.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.intact_bytes = 0
+
+    def __iter__(self) -> Iterator[tuple[McapRecord, Chunk | None]]:
+        with open(self.path, "rb") as stream:
+            size = os.fstat(stream.fileno()).st_size
+            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise ValueError(f"{self.path} is not an MCAP file")
+            self.intact_bytes = position = len(MCAP_MAGIC)
+            while position + _RECORD_HEADER.size <= size:
+                header = stream.read(_RECORD_HEADER.size)
+                opcode, length = _RECORD_HEADER.unpack(header)
+                position += _RECORD_HEADER.size + length
+                if opcode == 0 or position > size:
+                    return  # zeroed or torn tail
+                raw = header + stream.read(length)
+                try:
+                    record = next(StreamReader(io.BytesIO(raw), skip_magic=True,
+                                               emit_chunks=True).records, None)
+                    inner = breakup_chunk(record, validate_crc=True) if isinstance(
+                        record, Chunk) else None
+                except Exception:  # any parse, CRC or decompressor failure marks the damage
+                    return
+                self.intact_bytes = position
+                if inner is not None:
+                    for inner_record in inner:
+                        yield inner_record, record
+                elif record is not None:
+                    yield record, None
+                if isinstance(record, Footer):
+                    return
+
+
+# A unit is a chunk's messages, or one message outside chunks, with the unit's start time.
+_Unit = tuple[int, list[tuple[Channel, Message]]]
+
+
+def _chunk_units(path: Path, summary: Summary, topics: set[str] | None) -> Iterator[_Unit]:
+    """The chunks holding wanted topics, by start time, read through the summary's index."""
+    wanted = {cid for cid, channel in summary.channels.items()
+              if topics is None or channel.topic in topics}
+    indexes = sorted(summary.chunk_indexes,
+                     key=lambda index: (index.message_start_time, index.chunk_start_offset))
+    with open(path, "rb") as stream:
+        for index in indexes:
+            if index.message_index_offsets and wanted.isdisjoint(index.message_index_offsets):
+                continue
+            stream.seek(index.chunk_start_offset + _RECORD_HEADER.size)
+            chunk = Chunk.read(ReadDataStream(stream))
+            yield index.message_start_time, [
+                (summary.channels[record.channel_id], record)
+                for record in breakup_chunk(chunk)
+                if isinstance(record, Message) and record.channel_id in wanted]
+
+
+def _file_order_units(path: Path, topics: set[str] | None, schemas: dict[int, Schema]
+                      ) -> Iterator[_Unit]:
+    """Units in file order, for files without chunk index (unchunked, or never closed);
+    fills `schemas` as their records come (before any message that needs them)."""
+    channels: dict[int, Channel] = {}
+    chunk_of_unit, unit = None, None
+    for record, chunk in IntactRecords(path):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            if chunk is None or chunk is not chunk_of_unit:
+                if unit is not None:
+                    yield unit
+                chunk_of_unit = chunk
+                unit = (record.log_time if chunk is None else chunk.message_start_time, [])
+            channel = channels[record.channel_id]
+            if topics is None or channel.topic in topics:
+                unit[1].append((channel, record))
+    if unit is not None:
+        yield unit
+
+
+def _log_time_order(units: Iterable[_Unit], path: Path) -> Iterator[tuple[Channel, Message]]:
+    """Merge units given in order of their start time into log-time order.
+
+    A message waits only until a unit starts after it, so memory is bounded by the
+    overlap of chunks. Exact for units from a chunk index; for units in file order it
+    needs them to start in time order, as rosbag2's and BagWriter's do (warned if not).
+    """
+    pending: list = []  # heap of (log time, arrival, channel, message)
+    arrival = 0
+    last_yielded = -(2**63)
+    warned = False
+    for start, messages in units:
+        while pending and pending[0][0] < start:
+            entry = heapq.heappop(pending)
+            last_yielded = entry[0]
+            yield entry[2:]
+        for channel, message in messages:
+            if message.log_time < last_yielded and not warned:
+                warnings.warn(f"{path}: messages too far out of log-time order to sort "
+                              "while streaming", stacklevel=2)
+                warned = True
+            heapq.heappush(pending, (message.log_time, arrival, channel, message))
+            arrival += 1
+    while pending:
+        yield heapq.heappop(pending)[2:]
+
+
+def _summary(path: Path) -> Summary | None:
+    """The summary of a closed file, None for a file whose writer never closed it."""
+    if not is_complete(path):
+        return None
+    with open(path, "rb") as stream:
+        return make_reader(stream).get_summary()
+
+
+class _Decoders:
+    """mcap_ros2 decoders, built once per distinct schema (shared across split files)."""
+
+    def __init__(self):
+        self._by_schema: dict[tuple, Callable[[bytes], Any]] = {}
+
+    def for_channel(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
+        if schema is None:
+            raise ValueError(f"topic {channel.topic} has no schema: cannot decode it")
+        key = (schema.name, schema.encoding, schema.data, channel.message_encoding)
+        decoder = self._by_schema.get(key)
+        if decoder is None:
+            decoder = DecoderFactory().decoder_for(channel.message_encoding, schema)
+            if decoder is None:
+                raise ValueError(f"topic {channel.topic}: no decoder for {schema.encoding} "
+                                 f"schema with {channel.message_encoding} messages")
+            self._by_schema[key] = decoder
+        return decoder
+
+
+def _file_messages(path: Path, topics: set[str] | None, decoders: _Decoders
+                   ) -> Iterator[tuple[int, str, Any]]:
+    """(log time, topic, decoded message) of one MCAP file, in log-time order."""
+    summary = _summary(path)
+    if summary is not None and summary.chunk_indexes:
+        units = _chunk_units(path, summary, topics)
+        schemas = summary.schemas
+    else:
+        if summary is None:
+            warnings.warn(f"{path} was not closed by its writer: reading its intact part "
+                          "(repair-bag completes it)", stacklevel=3)
+        schemas = {}
+        units = _file_order_units(path, topics, schemas)
+    by_channel: dict[int, Callable[[bytes], Any]] = {}
+    for channel, message in _log_time_order(units, path):
+        decode = by_channel.get(channel.id)
+        if decode is None:
+            decode = by_channel[channel.id] = decoders.for_channel(
+                schemas.get(channel.schema_id), channel)
+        yield message.log_time, channel.topic, decode(message.data)
+
+
+def iter_messages(folder: Path | str, topics: Iterable[str] | None = None
+                  ) -> Iterator[BagMessage]:
+    """Decoded messages of a bag folder in log-time order, across its split files."""
+    wanted = None if topics is None else set(topics)
+    decoders = _Decoders()
+    streams = [_file_messages(path, wanted, decoders) for path in bag_files(folder)]
+    merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=itemgetter(0))
+    for log_time_ns, topic, message in merged:
+        yield BagMessage(topic, log_time_ns, message)
+
+
+@dataclass(frozen=True)
+class McapOverview:
+    """What one MCAP file holds, from its summary (or from a scan if it was not closed)."""
+
+    path: Path
+    complete: bool
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
+    message_counts: dict[int, int]  # channel id -> messages
+    start_ns: int | None
+    end_ns: int | None
+
+
+def mcap_overview(path: Path) -> McapOverview:
+    complete = is_complete(path)
+    if complete:
+        with open(path, "rb") as stream:
+            summary = make_reader(stream).get_summary()
+        if summary is not None and summary.statistics is not None:
+            stats = summary.statistics
+            counted = stats.message_count > 0
+            return McapOverview(path, True, summary.schemas, summary.channels,
+                                dict(stats.channel_message_counts),
+                                stats.message_start_time if counted else None,
+                                stats.message_end_time if counted else None)
+    schemas, channels, counts, times = {}, {}, {}, []
+    for record, _ in IntactRecords(path):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+            times.append(record.log_time)
+    return McapOverview(path, complete, schemas, channels, counts,
+                        min(times, default=None), max(times, default=None))
+
+
+def bag_info(folder: Path | str) -> dict:
+    """Topics (type, count), message count, start, end and duration of a bag, per file too."""
+    overviews = [mcap_overview(path) for path in bag_files(folder)]
+    topics: dict[str, dict] = {}
+    for overview in overviews:
+        for channel_id, channel in overview.channels.items():
+            schema = overview.schemas.get(channel.schema_id)
+            entry = topics.setdefault(channel.topic, {
+                "type": schema.name if schema else "", "message_count": 0})
+            entry["message_count"] += overview.message_counts.get(channel_id, 0)
+    starts = [o.start_ns for o in overviews if o.start_ns is not None]
+    ends = [o.end_ns for o in overviews if o.end_ns is not None]
+    start, end = min(starts, default=None), max(ends, default=None)
+    return {
+        "folder": str(folder),
+        "complete": all(o.complete for o in overviews),
+        "message_count": sum(e["message_count"] for e in topics.values()),
+        "start_ns": start,
+        "end_ns": end,
+        "duration_ns": None if start is None else end - start,
+        "topics": topics,
+        "files": [{"path": o.path.name, "complete": o.complete,
+                   "message_count": sum(o.message_counts.values()),
+                   "start_ns": o.start_ns, "end_ns": o.end_ns} for o in overviews],
+        "custom_data": (read_metadata(folder) or {}).get("custom_data") or {},
+    }
+
+
+# ---- load_run: a run as arrays -------------------------------------------------------
+
+
+class DiagnosticEntry(NamedTuple):
+    time_ns: int
+    name: str
+    level: int
+    message: str
+    values: dict[str, str]
+
+
+@dataclass(frozen=True)
+class ReferenceTrajectory:
+    """The reference of travel and yaw (contract.REFERENCE_JOINTS), one row per point."""
+
+    time_ns: np.ndarray  # (P,) header stamp + time_from_start
+    position: np.ndarray  # (P, 2)
+    velocity: np.ndarray  # (P, 2)
+    acceleration: np.ndarray  # (P, 2)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One recorded run as arrays; times are header stamps in ns, NaN where not sent."""
+
+    state_time_ns: np.ndarray  # (N,) int64
+    position: np.ndarray  # (N, 8) ordered as contract.STATE_JOINTS
+    velocity: np.ndarray  # (N, 8)
+    applied_force_n: np.ndarray  # (N, 2) state effort at scale_1, scale_2
+    command_time_ns: np.ndarray  # (M,) int64
+    command_force_n: np.ndarray  # (M, 2) effort of contract.MOTOR_JOINTS
+    clock_time_ns: np.ndarray  # (C,) int64
+    reference: ReferenceTrajectory  # from the last trajectory message
+    diagnostics: tuple[DiagnosticEntry, ...]
+    configuration: dict
+
+
+class _GrowingArray:
+    """Rows appended one at a time into preallocated blocks: memory is the array's own."""
+
+    _BLOCK_ROWS = 65536
+
+    def __init__(self, width: int | None, dtype: type = np.float64):
+        self._shape = (self._BLOCK_ROWS,) if width is None else (self._BLOCK_ROWS, width)
+        self._dtype = dtype
+        self._fill = np.nan if np.issubdtype(dtype, np.floating) else 0
+        self._blocks: list[np.ndarray] = []
+        self._block = np.full(self._shape, self._fill, dtype)
+        self._used = 0
+
+    def next_row(self) -> tuple[np.ndarray, int]:
+        """The block and index of a fresh row (filled with NaN or 0)."""
+        if self._used == self._BLOCK_ROWS:
+            self._blocks.append(self._block)
+            self._block = np.full(self._shape, self._fill, self._dtype)
+            self._used = 0
+        self._used += 1
+        return self._block, self._used - 1
+
+    def append(self, value: Any) -> None:
+        block, row = self.next_row()
+        block[row] = value
+
+    def array(self) -> np.ndarray:
+        return np.concatenate([*self._blocks, self._block[: self._used]])
+
+
+class _JointColumns:
+    """Scatters per-joint values into a fixed joint order, by name (cached per name list)."""
+
+    def __init__(self, joints: tuple[str, ...]):
+        self._columns = {name: i for i, name in enumerate(joints)}
+        self._width = len(joints)
+        self._layouts: dict[tuple[str, ...], tuple[list[int], list[int]] | None] = {}
+
+    def _layout(self, names: tuple[str, ...]) -> tuple[list[int], list[int]] | None:
+        """(source indices, target columns), or None if names are exactly the fixed order."""
+        layout = self._layouts.get(names, False)
+        if layout is False:
+            if list(names) == list(self._columns):
+                layout = None
+            else:
+                pairs = [(i, self._columns[n]) for i, n in enumerate(names) if n in self._columns]
+                layout = ([i for i, _ in pairs], [c for _, c in pairs])
+            self._layouts[names] = layout
+        return layout
+
+    def put(self, names: tuple[str, ...], values: Any, target: np.ndarray, row: int) -> None:
+        """Write `values` (one per name, or empty = not sent) into target[row]."""
+        if len(values) == 0:
+            return
+        if len(values) != len(names):
+            raise ValueError(f"{len(values)} values for {len(names)} joint names")
+        layout = self._layout(names)
+        if layout is None:
+            target[row] = values
+        elif layout[0]:
+            target[row, layout[1]] = np.asarray(values)[layout[0]]
+
+    def rows(self, names: tuple[str, ...], values: Iterable) -> np.ndarray:
+        """(len(values), width) array from a short sequence of per-point value lists."""
+        values = list(values)
+        out = np.full((len(values), self._width), np.nan)
+        for row, point_values in enumerate(values):
+            self.put(names, point_values, out, row)
+        return out
+
+
+def _stamp_ns(stamp: Any) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class _RunAccumulator:
+    """Folds the messages of a run into growing arrays, one handler per topic."""
+
+    def __init__(self):
+        self.state_time = _GrowingArray(None, np.int64)
+        self.position = _GrowingArray(len(contract.STATE_JOINTS))
+        self.velocity = _GrowingArray(len(contract.STATE_JOINTS))
+        self.applied_force = _GrowingArray(2)
+        self.command_time = _GrowingArray(None, np.int64)
+        self.command_force = _GrowingArray(len(contract.MOTOR_JOINTS))
+        self.clock_time = _GrowingArray(None, np.int64)
+        self.trajectory = None
+        self.diagnostics: list[DiagnosticEntry] = []
+        self.configuration: dict | None = None
+        self._state_joints = _JointColumns(contract.STATE_JOINTS)
+        self._scale_joints = _JointColumns((contract.STATE_JOINTS[contract.SCALE_1],
+                                            contract.STATE_JOINTS[contract.SCALE_2]))
+        self._motor_joints = _JointColumns(contract.MOTOR_JOINTS)
+        self._reference_joints = _JointColumns(contract.REFERENCE_JOINTS)
+        self.handlers = {
+            contract.STATE_TOPIC: self._state,
+            contract.COMMAND_TOPIC: self._command,
+            contract.CLOCK_TOPIC: self._clock,
+            contract.TRAJECTORY_TOPIC: self._trajectory,
+            contract.DIAGNOSTICS_TOPIC: self._diagnostics,
+            CONFIGURATION_TOPIC: self._configuration,
+        }
+
+    def _state(self, message: Any, _log_time_ns: int) -> None:
+        names = tuple(message.name)
+        self.state_time.append(_stamp_ns(message.header.stamp))
+        for values, target in ((message.position, self.position),
+                               (message.velocity, self.velocity)):
+            block, row = target.next_row()
+            self._state_joints.put(names, values, block, row)
+        block, row = self.applied_force.next_row()
+        self._scale_joints.put(names, message.effort, block, row)
+
+    def _command(self, message: Any, _log_time_ns: int) -> None:
+        self.command_time.append(_stamp_ns(message.header.stamp))
+        block, row = self.command_force.next_row()
+        self._motor_joints.put(tuple(message.name), message.effort, block, row)
+
+    def _clock(self, message: Any, _log_time_ns: int) -> None:
+        self.clock_time.append(_stamp_ns(message.clock))
+
+    def _trajectory(self, message: Any, _log_time_ns: int) -> None:
+        self.trajectory = message  # only the last one is kept
+
+    def _diagnostics(self, message: Any, log_time_ns: int) -> None:
+        # An unstamped array (stamp 0) is placed at the time it was recorded.
+        time_ns = _stamp_ns(message.header.stamp) or log_time_ns
+        self.diagnostics.extend(
+            DiagnosticEntry(time_ns, status.name, int(status.level), status.message,
+                            {kv.key: kv.value for kv in status.values})
+            for status in message.status)
+
+    def _configuration(self, message: Any, _log_time_ns: int) -> None:
+        self.configuration = json.loads(message.data)
+
+    def reference(self) -> ReferenceTrajectory:
+        message = self.trajectory
+        if message is None:
+            empty = np.empty((0, len(contract.REFERENCE_JOINTS)))
+            return ReferenceTrajectory(np.empty(0, np.int64), empty, empty.copy(), empty.copy())
+        names = tuple(message.joint_names)
+        start = _stamp_ns(message.header.stamp)
+        points = message.points
+        columns = self._reference_joints
+        return ReferenceTrajectory(
+            np.array([start + _stamp_ns(p.time_from_start) for p in points], np.int64),
+            columns.rows(names, (p.positions for p in points)),
+            columns.rows(names, (p.velocities for p in points)),
+            columns.rows(names, (p.accelerations for p in points)),
+        )
+
+
+def load_run(folder: Path | str) -> RunRecord:
+    """Load a run's state, commands, clock, reference, diagnostics and configuration."""
+    run = _RunAccumulator()
+    handlers = run.handlers
+    for topic, log_time_ns, message in iter_messages(folder, topics=handlers):
+        handlers[topic](message, log_time_ns)
+    configuration = run.configuration
+    if configuration is None:
+        custom = (read_metadata(folder) or {}).get("custom_data") or {}
+        configuration = json.loads(custom["configuration"]) if "configuration" in custom else {}
+    return RunRecord(
+        state_time_ns=run.state_time.array(),
+        position=run.position.array(),
+        velocity=run.velocity.array(),
+        applied_force_n=run.applied_force.array(),
+        command_time_ns=run.command_time.array(),
+        command_force_n=run.command_force.array(),
+        clock_time_ns=run.clock_time.array(),
+        reference=run.reference(),
+        diagnostics=tuple(run.diagnostics),
+        configuration=configuration,
+    )

@@ -1,0 +1,232 @@
+"""Complete the bag of a killed writer: rewrite its torn MCAP files and its metadata.yaml.
+
+A file without footer is read up to its last intact record (IntactRecords) and
+rewritten as a complete MCAP (schemas, channels, chunk and message indexes, statistics,
+summary) with the same channels, times, sequences and chunk compression; the original is
+kept beside it as <name>.mcap.truncated. Files that were closed are left alone. Then
+metadata.yaml is rewritten with the real counts, keeping the bag's custom_data. Works on
+bags of `ros2 bag record` too (which write metadata.yaml only when they close).
+
+CLI: `repair-bag <folder>...` (or `python -m experiment_runner.bag.repair`).
+"""
+import argparse
+import dataclasses
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+from mcap.records import Channel, Message, Metadata, Schema
+
+from experiment_runner.bag.reader import (
+    IntactRecords,
+    bag_files,
+    is_complete,
+    mcap_overview,
+    read_metadata,
+)
+from experiment_runner.bag.writer import (
+    ROSBAG2_METADATA_RECORD,
+    TIME_MAX_NS,
+    FileEntry,
+    McapFile,
+    Topic,
+    bag_metadata,
+    serialize_bag_metadata,
+    write_metadata_yaml,
+)
+
+TRUNCATED_SUFFIX = ".truncated"
+REWRITE_CHUNK_MESSAGES = 10_000  # chunks of a rewritten file (its chunk_size bounds them too)
+
+
+@dataclass(frozen=True)
+class FileRepair:
+    path: Path
+    kept_original: Path | None  # the torn original, or None if the file was complete
+    messages: int  # in the file as it is now
+    discarded_bytes: int  # of the original, past its last intact record
+
+
+@dataclass(frozen=True)
+class RepairReport:
+    folder: Path
+    files: tuple[FileRepair, ...]
+    messages_per_topic: dict[str, int]  # recovered (or already there) per topic
+
+    @property
+    def repaired(self) -> bool:
+        return any(f.kept_original for f in self.files)
+
+    def __str__(self) -> str:
+        lines = [f"{self.folder}: {sum(self.messages_per_topic.values())} messages"]
+        for f in self.files:
+            state = (f"repaired, {f.discarded_bytes} torn bytes dropped, original kept as "
+                     f"{f.kept_original.name}" if f.kept_original else "complete, untouched")
+            lines.append(f"  {f.path.name}: {f.messages} messages ({state})")
+        lines += [f"  {topic}: {count}" for topic, count in self.messages_per_topic.items()]
+        return "\n".join(lines)
+
+
+def _topic(channel: Channel, schema: Schema | None) -> Topic:
+    """The Topic a channel describes, with the QoS and type hash rosbag2 put in its metadata."""
+    profiles = yaml.safe_load(channel.metadata.get("offered_qos_profiles", "")) or []
+    return Topic(
+        name=channel.topic,
+        type_name=schema.name if schema else "",
+        definition=schema.data.decode() if schema else "",
+        type_hash=channel.metadata.get("topic_type_hash", ""),
+        qos_profiles=tuple(profiles),
+        schema_encoding=schema.encoding if schema else "",
+    )
+
+
+class _BagTally:
+    """Topics and counts gathered over the bag's files, for the new metadata.yaml."""
+
+    def __init__(self):
+        self.topics: dict[str, Topic] = {}
+        self.counts: dict[str, int] = {}
+        self.files: list[FileEntry] = []
+
+    def add_topic(self, topic: Topic) -> None:
+        self.topics.setdefault(topic.name, topic)
+        self.counts.setdefault(topic.name, 0)
+
+    def metadata(self, custom_data: dict | None) -> dict:
+        return bag_metadata([(t, self.counts[name]) for name, t in self.topics.items()],
+                            self.files, custom_data)
+
+
+def _chunk_compression(path: Path) -> str:
+    """The compression of the file's first chunk, to keep it in the rewritten file."""
+    for _, chunk in IntactRecords(path):
+        if chunk is not None:
+            return chunk.compression or "none"
+    return "none"
+
+
+@dataclass(frozen=True)
+class _Unflushed:
+    """What a BagWriter interrupted inside write() still held: its topics by channel id and
+    the messages (channel id, payload, log time, publish time, sequence) since its last
+    flush, some of which may have reached the file."""
+
+    topics: Mapping[int, Topic]
+    messages: Sequence[tuple[int, bytes, int, int, int]]
+
+
+def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None
+             ) -> tuple[FileRepair, dict | None]:
+    """Rewrite a torn file completely; returns its repair and the custom_data it carried."""
+    temporary = path.with_name(path.name + ".repairing")
+    temporary.unlink(missing_ok=True)
+    output = McapFile(temporary, compression=_chunk_compression(path),
+                      flush_every_messages=REWRITE_CHUNK_MESSAGES, flush_every_s=3600.0)
+    records = IntactRecords(path)
+    schemas: dict[int, Schema] = {}
+    new_channel_ids: dict[int, int] = {}  # in the torn file -> in the rewritten one
+    topic_names: dict[int, str] = {}  # new channel id -> topic
+    last_sequences: dict[int, int] = {}  # torn file's channel id -> last sequence copied
+    custom_data = None
+
+    def add_channel(channel_id: int, topic: Topic) -> None:
+        tally.add_topic(topic)
+        new_channel_ids[channel_id] = output.add_channel(topic)
+        topic_names[new_channel_ids[channel_id]] = topic.name
+
+    try:
+        for record, _ in records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                add_channel(record.id, _topic(record, schemas.get(record.schema_id)))
+            elif isinstance(record, Message):
+                output.write(new_channel_ids[record.channel_id], record.data, record.log_time,
+                             record.publish_time, record.sequence)
+                last_sequences[record.channel_id] = record.sequence
+            elif isinstance(record, Metadata) and record.name == ROSBAG2_METADATA_RECORD:
+                # Its counts are stale (rewritten below); the custom_data is what is kept.
+                serialized = record.metadata.get("serialized_metadata")
+                custom_data = (yaml.safe_load(serialized or "") or {}).get("custom_data")
+            elif isinstance(record, Metadata):
+                output.add_metadata(record.name, record.metadata)
+        if unflushed is not None:
+            for channel_id, topic in unflushed.topics.items():
+                if channel_id not in new_channel_ids:
+                    add_channel(channel_id, topic)
+            for channel_id, payload, log_time, publish_time, sequence in unflushed.messages:
+                if sequence > last_sequences.get(channel_id, -1):  # not on disk yet
+                    output.write(new_channel_ids[channel_id], payload, log_time, publish_time,
+                                 sequence)
+        for new_id, count in output.counts.items():
+            tally.counts[topic_names[new_id]] += count
+        entry = dataclasses.replace(output.entry(), path=path.name)
+        tally.files.append(entry)
+        output.add_metadata(ROSBAG2_METADATA_RECORD, {
+            "serialized_metadata": serialize_bag_metadata(tally.metadata(custom_data))})
+        output.close()
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+    original = path.with_name(path.name + TRUNCATED_SUFFIX)
+    discarded = path.stat().st_size - records.intact_bytes
+    os.replace(path, original)
+    os.replace(temporary, path)
+    return FileRepair(path, original, entry.message_count, discarded), custom_data
+
+
+def _repair(folder: Path, unflushed_by_file: Mapping[Path, _Unflushed]) -> RepairReport:
+    old_metadata = read_metadata(folder) or {}
+    tally = _BagTally()
+    repairs = []
+    custom_data = old_metadata.get("custom_data")
+    for path in bag_files(folder):
+        if is_complete(path):
+            overview = mcap_overview(path)
+            for channel_id, channel in overview.channels.items():
+                tally.add_topic(_topic(channel, overview.schemas.get(channel.schema_id)))
+                tally.counts[channel.topic] += overview.message_counts.get(channel_id, 0)
+            count = sum(overview.message_counts.values())
+            start, end = overview.start_ns, overview.end_ns
+            tally.files.append(FileEntry(path.name, count,
+                                         TIME_MAX_NS if start is None else start,
+                                         0 if end is None else end))
+            repairs.append(FileRepair(path, None, count, 0))
+        else:
+            repair, file_custom_data = _rewrite(path, tally, unflushed_by_file.get(path))
+            repairs.append(repair)
+            custom_data = custom_data or file_custom_data
+    write_metadata_yaml(folder, tally.metadata(custom_data))
+    return RepairReport(folder, tuple(repairs), dict(tally.counts))
+
+
+def repair_bag(folder: Path | str) -> RepairReport:
+    """Make every MCAP file of the bag complete and metadata.yaml true; idempotent."""
+    return _repair(Path(folder), {})
+
+
+def complete_interrupted_bag(folder: Path, topics: Mapping[int, Topic],
+                             file: McapFile | None) -> RepairReport:
+    """repair_bag for BagWriter.close() after an interrupted write: the file it was writing
+    also gets the topics and unflushed messages that had not reached it yet."""
+    unflushed = {} if file is None else {file.path: _Unflushed(topics, file.unflushed)}
+    return _repair(Path(folder), unflushed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """repair-bag <folder>...: complete bags left by a killed recorder."""
+    parser = argparse.ArgumentParser(prog="repair-bag", description=main.__doc__)
+    parser.add_argument("folders", nargs="+", type=Path, metavar="folder")
+    arguments = parser.parse_args(argv)
+    for folder in arguments.folders:
+        if not folder.is_dir():
+            parser.error(f"{folder} is not a bag folder")
+        print(repair_bag(folder))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
