@@ -1,0 +1,113 @@
+"""What a controller measures: the true state (as in the paper) or the two emulated scales.
+
+The choice is a user setting recorded with each run, because it matters: from the scales the
+velocity is a difference of quantised positions, and the yaw is a difference of two scales
+(notes 3(e): the 1e-6 rad yaw quantum times the SMC's yaw gain is about 0.75 N of chatter).
+"""
+from dataclasses import dataclass
+from typing import Literal, get_args
+
+import numpy as np
+
+from platform_sim import contract
+
+FeedbackSource = Literal["true_state", "scales"]
+FEEDBACK_SOURCES: tuple[str, ...] = get_args(FeedbackSource)
+_STATE_SIZE = len(contract.STATE_JOINTS)
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """One period's estimate of the platform's motion, in the centroid and per motor.
+
+    ``y, v`` travel (m, m/s); ``xi, w`` yaw (rad, rad/s); ``y1, v1`` and ``y2, v2`` motor 1's
+    and motor 2's travel (m, m/s), related by ``y1 = y - d1 xi`` and ``y2 = y + d2 xi``.
+    """
+
+    y: float
+    v: float
+    xi: float
+    w: float
+    y1: float
+    v1: float
+    y2: float
+    v2: float
+
+    @property
+    def state(self) -> np.ndarray:
+        """The analytical model's state ``[y, v, xi, w]`` (4,)."""
+        return np.array([self.y, self.v, self.xi, self.w])
+
+
+def check_measurement(measurement: contract.PlatformMeasurement) -> None:
+    """Raise ValueError unless the measurement's arrays have their shapes and are finite."""
+    for name, size in (("position", _STATE_SIZE), ("velocity", _STATE_SIZE),
+                       ("applied_force_n", len(contract.MOTOR_JOINTS))):
+        array = np.asarray(getattr(measurement, name), dtype=float)
+        if array.shape != (size,):
+            raise ValueError(f"measurement.{name}: shape {array.shape}, expected ({size},)")
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"measurement.{name}: must be finite, got {array}")
+
+
+class FeedbackEstimator:
+    """Turns each ``PlatformMeasurement`` into a ``Feedback`` for the selected source.
+
+    Parameters
+    ----------
+    source : "true_state" or "scales"
+        ``true_state``: y, xi and their rates from the measurement's platform_y and
+        platform_yaw entries; the motors' travel follows from the geometry.
+        ``scales``: the two scale positions y1, y2 only, with
+        ``y = (d2 y1 + d1 y2) / (d1 + d2)``, ``xi = (y2 - y1) / (d1 + d2)`` and velocities by
+        backward differencing over the control period, ``v_i = (y_i[k] - y_i[k-1]) / T``
+        (zero on the first period after ``reset``, when there is no previous sample).
+    d1_m, d2_m : float
+        Motor 1's and motor 2's distances to the centroid (m), ``d1 + d2 > 0``.
+    period_s : float
+        The control period T (s).
+
+    Notes
+    -----
+    The estimator always remembers the last scale positions, whatever the source, so that
+    ``source``, ``d1_m`` and ``d2_m`` may be changed between two periods without losing the
+    differencing state.
+    """
+
+    def __init__(self, source: FeedbackSource, d1_m: float, d2_m: float, period_s: float):
+        if not (np.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f"period_s: must be > 0, got {period_s}")
+        self.period_s = float(period_s)
+        self.configure(source, d1_m, d2_m)
+        self._previous_scales: np.ndarray | None = None
+
+    def configure(self, source: FeedbackSource, d1_m: float, d2_m: float) -> None:
+        """Change the source or the geometry; the differencing memory is kept."""
+        if source not in FEEDBACK_SOURCES:
+            raise ValueError(f"feedback_source: {source!r} is not one of "
+                             f"{', '.join(FEEDBACK_SOURCES)}")
+        if not d1_m + d2_m > 0.0:
+            raise ValueError(f"d1_m + d2_m must be > 0, got {d1_m} + {d2_m}")
+        self.source, self.d1_m, self.d2_m = source, float(d1_m), float(d2_m)
+
+    def reset(self) -> None:
+        """Forget the previous scale sample (the next velocity from the scales is zero)."""
+        self._previous_scales = None
+
+    def update(self, measurement: contract.PlatformMeasurement) -> Feedback:
+        """The feedback for this period; ValueError on a malformed or non-finite measurement."""
+        check_measurement(measurement)
+        position = np.asarray(measurement.position, dtype=float)
+        velocity = np.asarray(measurement.velocity, dtype=float)
+        scales = position[[contract.SCALE_1, contract.SCALE_2]]
+        previous, self._previous_scales = self._previous_scales, scales
+        d1, d2 = self.d1_m, self.d2_m
+        if self.source == "true_state":
+            y, xi = position[contract.Y], position[contract.YAW]
+            v, w = velocity[contract.Y], velocity[contract.YAW]
+            return Feedback(y, v, xi, w, y - d1 * xi, v - d1 * w, y + d2 * xi, v + d2 * w)
+        rates = np.zeros(2) if previous is None else (scales - previous) / self.period_s
+        span = d1 + d2
+        (y1, y2), (v1, v2) = scales, rates
+        return Feedback((d2 * y1 + d1 * y2) / span, (d2 * v1 + d1 * v2) / span,
+                        (y2 - y1) / span, (v2 - v1) / span, y1, v1, y2, v2)

@@ -1,0 +1,134 @@
+"""The reference a law tracks: travel y (m) and yaw xi (rad), sampled and interpolated in time.
+
+The trajectory arrives as samples (``/experiment/trajectory``); a law asks for the reference at
+the stamp of each state message, which need not fall on a sample.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from platform_sim import contract
+
+_REFERENCE_SIZE = len(contract.REFERENCE_JOINTS)
+_NS_PER_S = 1e9
+
+
+def _finite_vector(name: str, value) -> np.ndarray:
+    """``value`` as a finite float array of shape (2,), or ValueError naming ``name``."""
+    array = np.asarray(value, dtype=float)
+    if array.shape != (_REFERENCE_SIZE,):
+        raise ValueError(f"{name}: shape {array.shape}, expected ({_REFERENCE_SIZE},)")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: must be finite, got {array}")
+    return array
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """The reference at one instant, ordered as ``contract.REFERENCE_JOINTS`` (y in m, xi in rad).
+
+    Attributes
+    ----------
+    position, velocity, acceleration : np.ndarray (2,)
+        r, r' and r'' of the travel and the yaw (m, m/s, m/s^2; rad, rad/s, rad/s^2).
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("position", "velocity", "acceleration"):
+            object.__setattr__(self, name, _finite_vector(name, getattr(self, name)))
+
+    @classmethod
+    def at_rest(cls, position=(0.0, 0.0)) -> "ReferenceSample":
+        """A reference standing still at ``position``."""
+        return cls(np.asarray(position, dtype=float), np.zeros(2), np.zeros(2))
+
+    @property
+    def state(self) -> np.ndarray:
+        """The reference as the analytical model's state ``[y, v, xi, w]`` (4,)."""
+        return np.array([self.position[0], self.velocity[0], self.position[1], self.velocity[1]])
+
+    @property
+    def state_derivative(self) -> np.ndarray:
+        """The time derivative of ``state``: ``[v, a, w, alpha]`` (4,)."""
+        return np.array([self.velocity[0], self.acceleration[0],
+                         self.velocity[1], self.acceleration[1]])
+
+
+class SampledTrajectory:
+    """A reference given at P instants, interpolated between them.
+
+    Between two samples the position is the cubic Hermite spline of the two positions and
+    velocities, the velocity is that spline's derivative (so the pair is consistent and exact at
+    the samples) and the acceleration is interpolated linearly. Before the first sample the
+    first sample is held, after the last the last one (with its velocity and acceleration as
+    given: a trajectory meant to stop ends with zero velocity and acceleration).
+
+    Parameters
+    ----------
+    time_ns : int array (P,), strictly increasing (ns).
+    position, velocity, acceleration : float arrays (P, 2), finite.
+    """
+
+    def __init__(self, time_ns, position, velocity, acceleration):
+        time_ns = np.asarray(time_ns)
+        if time_ns.ndim != 1 or time_ns.size == 0:
+            raise ValueError(f"time_ns: need a non-empty 1-D array, got shape {time_ns.shape}")
+        if not np.issubdtype(time_ns.dtype, np.integer):
+            raise ValueError(f"time_ns: need integer nanoseconds, got dtype {time_ns.dtype}")
+        if np.any(np.diff(time_ns) <= 0):
+            raise ValueError("time_ns: sample times must be strictly increasing")
+        self.time_ns = time_ns.astype(np.int64)
+        samples = {}
+        for name, value in (("position", position), ("velocity", velocity),
+                            ("acceleration", acceleration)):
+            array = np.asarray(value, dtype=float)
+            if array.shape != (time_ns.size, _REFERENCE_SIZE):
+                raise ValueError(f"{name}: shape {array.shape}, expected "
+                                 f"({time_ns.size}, {_REFERENCE_SIZE})")
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f"{name}: must be finite")
+            samples[name] = array
+        self.position = samples["position"]
+        self.velocity = samples["velocity"]
+        self.acceleration = samples["acceleration"]
+
+    @property
+    def duration_ns(self) -> int:
+        """Time from the first to the last sample (ns)."""
+        return int(self.time_ns[-1] - self.time_ns[0])
+
+    def _sample_at(self, k: int) -> ReferenceSample:
+        return ReferenceSample(self.position[k], self.velocity[k], self.acceleration[k])
+
+    def sample(self, time_ns: int) -> ReferenceSample:
+        """The reference at ``time_ns`` (ns, same clock as ``self.time_ns``).
+
+        Notes
+        -----
+        With ``h = t_{k+1} - t_k`` and ``s = (t - t_k) / h``::
+
+            r(s)  = h00 p_k + h h10 v_k + h01 p_{k+1} + h h11 v_{k+1}
+            h00 = 2s^3 - 3s^2 + 1, h10 = s^3 - 2s^2 + s, h01 = -2s^3 + 3s^2, h11 = s^3 - s^2
+            r'(s) = dr/ds / h,   r'' = (1 - s) a_k + s a_{k+1}
+        """
+        time_ns = int(time_ns)
+        k = int(np.searchsorted(self.time_ns, time_ns, side="right")) - 1
+        if k < 0:
+            return self._sample_at(0)
+        if k >= self.time_ns.size - 1:
+            return self._sample_at(self.time_ns.size - 1)
+        step_ns = int(self.time_ns[k + 1] - self.time_ns[k])
+        s = (time_ns - int(self.time_ns[k])) / step_ns
+        h = step_ns / _NS_PER_S
+        p0, p1 = self.position[k], self.position[k + 1]
+        v0, v1 = self.velocity[k], self.velocity[k + 1]
+        position = ((2 * s**3 - 3 * s**2 + 1) * p0 + h * (s**3 - 2 * s**2 + s) * v0
+                    + (-2 * s**3 + 3 * s**2) * p1 + h * (s**3 - s**2) * v1)
+        velocity = ((6 * s**2 - 6 * s) * (p0 - p1) / h + (3 * s**2 - 4 * s + 1) * v0
+                    + (3 * s**2 - 2 * s) * v1)
+        acceleration = (1.0 - s) * self.acceleration[k] + s * self.acceleration[k + 1]
+        return ReferenceSample(position, velocity, acceleration)
