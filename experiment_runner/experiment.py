@@ -110,8 +110,11 @@ class Experiment:
         if "name" not in data:
             raise ValueError("name: every experiment needs a name")
         args = dict(data)
-        args["plant"] = build_dataclass(PlantConfig, data.get("plant") or {})
-        args["trajectory"] = build_dataclass(TrajectorySpec, data.get("trajectory") or {})
+        for section, section_cls in (("plant", PlantConfig), ("trajectory", TrajectorySpec)):
+            try:
+                args[section] = build_dataclass(section_cls, data.get(section) or {})
+            except ValueError as exc:
+                raise ValueError(f"{section}.{exc}") from None
         args["controller_parameters"] = dict(data.get("controller_parameters") or {})
         return cls(**args)
 

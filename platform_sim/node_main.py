@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -27,7 +28,7 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
     except RCLError:
         if rclpy.ok():
             raise
-    except ValueError as exc:
+    except (ValueError, ParameterException) as exc:
         print(f"{name}: invalid configuration: {exc}", file=sys.stderr, flush=True)
         return 2
     finally:

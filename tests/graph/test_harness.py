@@ -1,0 +1,46 @@
+"""The documented test harness drives real nodes; start order never matters in lockstep."""
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+import pytest
+from sensor_msgs.msg import JointState
+
+from experiment_runner.trajectories import TrajectorySpec, sample
+from platform_sim import contract, messages
+from platform_sim.model.parameters import PlatformParameters
+
+pytestmark = pytest.mark.graph
+
+
+def test_probe_steps_the_plant_in_lockstep(ros_graph):
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState)
+    ros_graph.start_plant(**{"fidelity": "analytical", "loop.max_steps": 200})
+    ros_graph.act_as_controller(lambda m: np.array([5.0, 5.0]))
+    ros_graph.wait_for(lambda: len(states) >= 200, 30, "200 states")
+    parsed = [messages.parse_state(s) for s in states]
+    stamps = sorted({m.time_ns for m in parsed})
+    assert stamps == [k * 1_000_000 for k in range(200)]  # one period per step, no gap
+    y = [m.position[contract.Y] for m in parsed]
+    # 10 N against Coulomb friction W mu_s, the last state at 0.199 s: y = a t^2 / 2
+    platform = PlatformParameters()
+    a = (10.0 - platform.weight_n * platform.mu_s) / platform.mass_kg
+    assert y[-1] == pytest.approx(0.5 * a * 0.199**2, rel=0.02)
+
+
+@pytest.mark.parametrize("controller_first", [True, False])
+def test_start_order_does_not_matter(ros_graph, controller_first):
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    ros_graph.publish_trajectory(sample(TrajectorySpec(profile="step", amplitude_m=0.001,
+                                                       settle_s=0.5), 1e-3))
+    starts = [lambda: ros_graph.start_controller("pdf"),
+              lambda: ros_graph.start_plant(**{"fidelity": "analytical",
+                                               "loop.max_steps": 300})]
+    first, second = starts if controller_first else starts[::-1]
+    first()
+    ros_graph.wait_for(lambda: ros_graph.probe.count_publishers(contract.COMMAND_TOPIC)
+                       + ros_graph.probe.count_publishers(contract.STATE_TOPIC) >= 1, 30,
+                       "the first node")
+    second()
+    # The probe may miss a node's first messages (DDS drops what precedes matching); the
+    # plant's own account is the evidence: it only finishes when every step was answered.
+    ros_graph.wait_for(lambda: any(s.message == "finished 300 steps" for d in diagnostics
+                                   for s in d.status), 60, "the plant to finish 300 steps")

@@ -1,0 +1,48 @@
+"""Every executable is installed the ament_python way and runs when resolved as ros2 run does."""
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+from experiment_runner.processes import graph_environment
+
+EXECUTABLES = {"platform_sim": ["plant"], "servo_controller": ["smc", "pdf"],
+               "experiment_runner": ["runner"]}
+
+
+@pytest.mark.parametrize("package", sorted(EXECUTABLES))
+def test_package_is_in_the_ament_index_with_its_manifest(package):
+    share = Path(get_package_share_directory(package))
+    assert (share / "package.xml").read_text().count(f"<name>{package}</name>") == 1
+    marker = Path(get_package_prefix(package)) / "share/ament_index/resource_index/packages"
+    assert (marker / package).is_file()
+
+
+@pytest.mark.parametrize("package,executable",
+                         [(p, e) for p, exes in sorted(EXECUTABLES.items()) for e in exes])
+def test_executable_resolves_like_ros2_run_and_starts(package, executable, tmp_path):
+    path = Path(get_package_prefix(package)) / "lib" / package / executable
+    assert path.is_file() and os.access(path, os.X_OK)
+    # A node with an invalid parameter must exit at once with one line naming it: proves the
+    # wrapper starts the right module with the venv's Python, without a running graph.
+    env = graph_environment(99)
+    env["PYTHONPATH"] = "/nonexistent/python3.12/site-packages"  # a sourced ROS 2 must not leak
+    if package == "experiment_runner":
+        args = [str(path), "--controller", "nonexistent"]
+    else:
+        args = [str(path), "--ros-args", "-p", "stale_state_timeout_s:=-1.0"
+                if package == "servo_controller" else "loop.period_s:=-1.0"]
+    done = subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    errors = [line for line in done.stderr.splitlines() if "invalid" in line]
+    assert len(errors) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert ("nonexistent" in errors[0]) if package == "experiment_runner" else (
+        "period_s" in errors[0] or "stale_state_timeout_s" in errors[0]), errors[0]
+
+
+def test_launch_file_is_installed():
+    share = Path(get_package_share_directory("experiment_runner"))
+    source = (share / "launch" / "graph.launch.py").read_text()
+    assert "generate_launch_description" in source

@@ -1,0 +1,145 @@
+"""The whole loop over real DDS: plant and controller in their own processes, the runner
+recording. What they publish and what the bag holds must be the lockstep loop, step by step."""
+import dataclasses
+import hashlib
+import os
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from experiment_runner.bag.reader import bag_files, load_run
+from experiment_runner.experiment import Experiment
+from experiment_runner.graph import RunOptions, run_experiment
+from experiment_runner.inprocess import run_in_process
+from platform_sim import contract
+
+pytestmark = pytest.mark.graph
+
+DATA_TOPICS = (contract.CLOCK_TOPIC, contract.STATE_TOPIC, contract.COMMAND_TOPIC,
+               contract.TRAJECTORY_TOPIC)
+
+
+def short_cyclic(controller: str = "pdf", **plant) -> Experiment:
+    return Experiment.from_dict({
+        "name": f"short_{controller}", "controller": controller,
+        "plant": {"fidelity": "analytical", **plant},
+        "trajectory": {"profile": "cyclic", "amplitude_m": 0.03, "cycle_period_s": 0.4,
+                       "cycles": 1, "dwell_s": 0.05, "settle_s": 0.2}})
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    experiment = short_cyclic("smc")
+    bag = tmp_path_factory.mktemp("graph") / "bag"
+    result = run_experiment(experiment, bag, options=RunOptions(show_progress=False))
+    return experiment, result
+
+
+def payload_digests(bag) -> dict[str, str]:
+    digests = {t: hashlib.sha256() for t in DATA_TOPICS}
+    for path in bag_files(bag):
+        with open(path, "rb") as f:
+            for _, channel, message in make_reader(f).iter_messages(topics=list(DATA_TOPICS)):
+                digests[channel.topic].update(message.log_time.to_bytes(8, "little"))
+                digests[channel.topic].update(message.data)
+    return {t: d.hexdigest() for t, d in digests.items()}
+
+
+def test_every_step_is_in_the_bag_once_and_decodes(recorded):
+    experiment, result = recorded
+    assert result.steps == experiment.steps
+    stamps = {t: [] for t in DATA_TOPICS}
+    decoder = DecoderFactory()
+    decoders = {}
+    with open(bag_files(result.bag)[0], "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            if channel.id not in decoders:
+                decoders[channel.id] = decoder.decoder_for(channel.message_encoding, schema)
+            decoded = decoders[channel.id](message.data)  # every message decodes
+            if channel.topic in stamps:
+                stamps[channel.topic].append(message.log_time)
+                if channel.topic != contract.TRAJECTORY_TOPIC:
+                    stamp = decoded.clock if channel.topic == contract.CLOCK_TOPIC else \
+                        decoded.header.stamp
+                    assert stamp.sec * 10**9 + stamp.nanosec == message.log_time
+    period_ns = round(experiment.period_s * 1e9)
+    expected = list(range(0, experiment.steps * period_ns, period_ns))
+    for topic in (contract.CLOCK_TOPIC, contract.STATE_TOPIC, contract.COMMAND_TOPIC):
+        assert stamps[topic] == expected, topic  # every step, in order, none twice
+    assert len(stamps[contract.TRAJECTORY_TOPIC]) == 1
+
+
+def test_the_loop_moves_the_platform_and_commands_answer_their_states(recorded):
+    experiment, result = recorded
+    run = load_run(result.bag)
+    assert np.array_equal(run.command_time_ns, run.state_time_ns)
+    assert np.array_equal(run.clock_time_ns, run.state_time_ns)
+    assert np.all(np.diff(run.clock_time_ns) == round(experiment.period_s * 1e9))
+    assert run.command_force_n.shape == (experiment.steps, 2)
+    assert np.all(np.isfinite(run.command_force_n))
+    y = run.position[:, contract.Y]
+    reference = np.interp(run.state_time_ns, run.reference.time_ns, run.reference.position[:, 0])
+    peak = np.argmax(reference)
+    assert reference[peak] == pytest.approx(0.03)
+    assert abs(y[peak] - reference[peak]) < 1e-4  # it followed the 30 mm move
+    assert run.configuration["experiment"] == experiment.with_changes(
+        plant=run_plant(experiment, result)).to_dict()
+
+
+def run_plant(experiment: Experiment, result):
+    """The plant configuration the runner used: the experiment's, with its loop wiring."""
+    loop = dataclasses.replace(experiment.plant.loop, max_steps=result.steps,
+                               recorder_window_steps=RunOptions.window_steps)
+    return dataclasses.replace(experiment.plant, loop=loop)
+
+
+def test_graph_run_equals_the_in_process_run_exactly(recorded):
+    experiment, result = recorded
+    graph = load_run(result.bag)
+    alone = run_in_process(experiment)
+    for name in ("state_time_ns", "position", "velocity", "applied_force_n", "command_force_n"):
+        assert np.array_equal(getattr(graph, name), getattr(alone, name)), name
+
+
+def test_the_bag_opens_in_rosbags_without_warnings(recorded):
+    from rosbags.highlevel import AnyReader
+    experiment, result = recorded
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with AnyReader([result.bag]) as reader:
+            count = 0
+            for connection, _, raw in reader.messages():
+                reader.deserialize(raw, connection.msgtype)
+                count += 1
+            assert count == reader.message_count > 3 * experiment.steps
+
+
+def test_same_configuration_gives_the_same_bag_even_under_load(recorded, tmp_path):
+    experiment, result = recorded
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        again = run_experiment(experiment, tmp_path / "again",
+                               options=RunOptions(show_progress=False))
+    finally:
+        for p in burners:
+            p.kill()
+            p.wait()
+    assert payload_digests(again.bag) == payload_digests(result.bag)
+
+
+def test_runner_executable_records_a_bag_and_exits_zero(tmp_path):
+    from ament_index_python.packages import get_package_prefix
+    runner = f"{get_package_prefix('experiment_runner')}/lib/experiment_runner/runner"
+    done = subprocess.run(
+        [runner, "--controller", "pdf", "--name", "cli", "--quiet", "--output", str(tmp_path),
+         "--set", "plant.fidelity=analytical", "--set", "trajectory.profile=step",
+         "--set", "trajectory.amplitude_m=0.001", "--set", "trajectory.settle_s=0.1"],
+        env=dict(os.environ), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    run = load_run(tmp_path / "bags" / "cli")
+    assert run.position.shape[0] == 150
