@@ -1,0 +1,179 @@
+"""The emulated machine: a platform model plus its two servo drives, stepped one control period
+at a time. The plant node and the in-process runner both drive this class; it has no clock and
+no randomness of its own, so the same commands give bit-identical measurements.
+"""
+import math
+
+import numpy as np
+
+from platform_sim.contract import SCALE_1, SCALE_2, STATE_JOINTS, PlatformMeasurement, Y
+from platform_sim.model.analytical import AnalyticalPlatform
+from platform_sim.model.disturbances import Disturbances
+from platform_sim.model.high_fidelity import HighFidelityPlatform
+from platform_sim.model.integrator import PiecewiseExactIntegrator
+from platform_sim.model.parameters import DriveParameters, PlatformParameters
+
+FIDELITIES = ("analytical", "high_fidelity")
+
+MAX_SUBSTEP_S = 1e-3
+"""Longest substep without disturbances: the default substep count is ``ceil(period / this)``.
+
+With the exact sliding maps and the kink corrections the integrator's error against scipy's
+LSODA (rtol 1e-10, atol 1e-13) stays below 1e-10 m over 1 s at one 1 ms substep of 8 cells
+for both models (tests/plant/test_integrator_accuracy.py), so accuracy does not ask for more;
+stick/slip events are located to a cell (period / substeps / 8)."""
+
+DISTURBANCE_SAMPLES_PER_CYCLE = 16
+"""Disturbances are sampled at substep middles and held: at 16 samples per cycle of their
+highest frequency the held input's amplitude error, ``1 - sinc(pi f h)``, is below 0.7 %."""
+
+
+class PlantFault(RuntimeError):  # noqa: N818 (the contract's name)
+    """The plant's state left its valid set (non-finite, or beyond the travel limits)."""
+
+
+class EmulatedMachine:
+    """A platform model (``fidelity``) with force-limited, lagged drives and quantised scales.
+
+    Notes
+    -----
+    Per period k (length T, ``period_ns`` exactly): the command passed to ``advance`` is
+    clipped to ``+-force_limit_n`` and held; the previous period's command acts for
+    ``computation_delay_s`` into the period; the current loop lags it with
+    ``tau F' = F_cmd - F``. The returned measurement is taken at the end of the period,
+    ``t = (k + 1) T``: positions and velocities in contract.STATE_JOINTS order, the scales
+    ``y + x_s yaw - z_s roll`` at the motors' x (``x_s = -d1, +d2``) and the scales' height
+    z_s, rounded (half to even) to the scale resolution; the scale velocities are the true
+    ones. The analytical fidelity has no x, z, roll or pitch: they read 0.
+    """
+
+    def __init__(self, fidelity: str, platform: PlatformParameters, drive: DriveParameters,
+                 period_s: float, substeps: int | None = None,
+                 disturbances: Disturbances | None = None):
+        if fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity: {fidelity!r} is not one of {', '.join(FIDELITIES)}")
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f"period_s: must be a positive finite time, got {period_s}")
+        if drive.computation_delay_s > period_s:
+            raise ValueError(f"computation_delay_s: {drive.computation_delay_s} s is longer"
+                             f" than the period {period_s} s")
+        if disturbances is not None and disturbances.is_zero:
+            disturbances = None
+        if substeps is None:
+            substeps = self.default_substeps(period_s, disturbances)
+        self.fidelity, self.platform, self.drive = fidelity, platform, drive
+        self.period_s = period_s
+        self.period_ns = round(period_s * 1e9)
+        self.model = (AnalyticalPlatform(platform) if fidelity == "analytical"
+                      else HighFidelityPlatform(platform))
+        self.integrator = PiecewiseExactIntegrator(
+            self.model.linear_plant, self.model.friction_step_factory,
+            drive.current_loop_time_constant_s, period_s, substeps, drive.computation_delay_s)
+        self.substeps = substeps
+        self.disturbances = disturbances
+        self._substep_middles_s = (np.arange(substeps) + 0.5) * (period_s / substeps)
+        self._force_limit_n = drive.force_limit_n
+        self._resolution_m = drive.scale_resolution_m
+        self._travel_limit_m = platform.travel_limit_m
+        self._ones = np.ones(self.integrator.n_states)
+        self.reset()
+
+    @staticmethod
+    def default_substeps(period_s: float, disturbances: Disturbances | None) -> int:
+        """``ceil(period / MAX_SUBSTEP_S)``, or more to sample the disturbances' band."""
+        shortest_s = MAX_SUBSTEP_S
+        if disturbances is not None and disturbances.max_frequency_hz > 0.0:
+            shortest_s = min(shortest_s, 1.0 / (DISTURBANCE_SAMPLES_PER_CYCLE
+                                                * disturbances.max_frequency_hz))
+        return max(1, math.ceil(period_s / shortest_s - 1e-9))
+
+    def reset(self, initial_position: dict[str, float] | None = None,
+              initial_velocity: dict[str, float] | None = None) -> PlatformMeasurement:
+        """Back to step 0 at rest (or at the given joint positions and velocities), no fault.
+
+        Keys are platform joints of contract.STATE_JOINTS (not the scales); the analytical
+        fidelity takes platform_y and platform_yaw only. Returns the measurement at t = 0.
+        """
+        state = np.zeros(self.integrator.n_states)
+        for values, index_of in ((initial_position, self.model.position_index),
+                                 (initial_velocity, self.model.velocity_index)):
+            for joint, value in (values or {}).items():
+                if joint not in STATE_JOINTS[:SCALE_1]:
+                    raise ValueError(f"{joint}: not a platform joint of {STATE_JOINTS[:SCALE_1]}")
+                if not math.isfinite(value):
+                    raise ValueError(f"{joint}: must be finite, got {value}")
+                try:
+                    state[index_of(joint)] = value
+                except KeyError:
+                    if value != 0.0:
+                        raise ValueError(f"{joint}: the {self.fidelity} model has no such"
+                                         f" degree of freedom") from None
+        if abs(state[self.model.position_index("platform_y")]) > self._travel_limit_m:
+            raise ValueError(f"platform_y: beyond the travel limit +-{self._travel_limit_m} m")
+        self.integrator.reset(state)
+        self._previous_command_n = (0.0, 0.0)
+        self._step_index = 0
+        self._fault: str | None = None
+        self._measurement = self._measure()
+        return self._measurement
+
+    @property
+    def step_index(self) -> int:
+        return self._step_index
+
+    @property
+    def time_ns(self) -> int:
+        return self._step_index * self.period_ns
+
+    @property
+    def measurement(self) -> PlatformMeasurement:
+        return self._measurement
+
+    def advance(self, force_command_n) -> PlatformMeasurement:
+        """Apply the motor force commands (2,) in N for one period; the measurement at its end.
+
+        Raises ValueError (state untouched) for a command that is not two finite numbers, and
+        PlantFault if the state leaves its valid set, or has left it and not been reset since.
+        """
+        try:
+            command = np.asarray(force_command_n, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"force_command_n: not numeric ({error})") from None
+        if command.shape != (2,):
+            raise ValueError(f"force_command_n: must have shape (2,), got {command.shape}")
+        f1, f2 = command.tolist()
+        if not (math.isfinite(f1) and math.isfinite(f2)):
+            raise ValueError(f"force_command_n: must be finite, got {[f1, f2]}")
+        if self._fault is not None:
+            raise PlantFault(f"{self._fault}; reset the machine to continue")
+        limit = self._force_limit_n
+        clipped = (min(max(f1, -limit), limit), min(max(f2, -limit), limit))
+        disturbance = None
+        if self.disturbances is not None:
+            disturbance = self.disturbances.inputs(self._step_index * self.period_s
+                                                   + self._substep_middles_s)
+        self.integrator.advance(self._previous_command_n, clipped, disturbance)
+        self._previous_command_n = clipped
+        self._step_index += 1
+        self._measurement = self._measure()
+        return self._measurement
+
+    def _measure(self) -> PlatformMeasurement:
+        """The measurement of the current state; faults on a non-finite or out-of-travel one."""
+        state = self.integrator.state
+        out = self.integrator.output @ state
+        travel = float(out[Y])
+        if not math.isfinite(float(state @ self._ones)):
+            self._fault = f"non-finite plant state at step {self._step_index}"
+        elif abs(travel) > self._travel_limit_m:
+            self._fault = (f"travel y = {travel:.6g} m beyond the limit"
+                           f" +-{self._travel_limit_m} m at step {self._step_index}")
+        if self._fault is not None:
+            raise PlantFault(self._fault)
+        position, velocity = out[:SCALE_2 + 1], out[SCALE_2 + 1:]
+        resolution = self._resolution_m
+        scale_1, scale_2 = position[SCALE_1:].tolist()
+        position[SCALE_1:] = (round(scale_1 / resolution) * resolution,
+                              round(scale_2 / resolution) * resolution)
+        return PlatformMeasurement(time_ns=self._step_index * self.period_ns, position=position,
+                                   velocity=velocity, applied_force_n=state[-2:].copy())

@@ -1,0 +1,447 @@
+"""Exact discretisation of a platform model, piecewise linear in its friction.
+
+The platform models are stiff (bearing modes at 200-650 Hz, a 1 kHz current loop, a structural
+mode) but linear except for friction, and even friction is linear in the state while its
+pattern holds: a sliding contact's friction is ``-sgn(s_c) (F0 + sum_l D_l |load_l|)``, affine
+in the state while its direction and the signs of its loads stay; a stuck contact's friction
+is the constraint force that keeps its sliding velocity zero, affine in the state and inputs
+while it stays within the static capacity. Hence:
+
+- for each pattern met (stuck contacts, sliding directions, load signs) the closed-loop linear
+  system, with the two current-loop lag states, is discretised exactly (``scipy.linalg.expm``
+  of ``[[A_P, B], [0, 0]] t``, cached per pattern) over 1..``cells`` cells of a piece. Sliding
+  and sticking are exact, whatever the stiffness and the substep length: no chatter, no creep.
+- a load that changes sign is a kink of ``|load|``: the integrator steps to the last cell
+  boundary before it, then through the cell that contains it with the old pattern plus a
+  correction for the friction after the kink (``kink_integrals``).
+- a contact that stops, reverses or breaks away: the cell in which it happens is integrated
+  with friction as a held input, sized by a velocity-level implicit rule (the model's
+  ``friction_step_factory``): the friction that brings the sliding velocities to zero at the
+  cell's end, through the friction-free discretised map, if it lies within the static
+  capacity (the contact sticks, exactly); otherwise the sliding capacity, from the loads at
+  the cell's middle. Events are so located to a cell.
+
+A period is cut into ``substeps`` equal substeps, and the one containing the command switch at
+``delay_s`` is cut there, so that within each piece the command is constant. The substep
+length only bounds the cells (event location) and how finely held disturbances are sampled.
+"""
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+FrictionStep = Callable[[list, list, list], tuple[list, list]]
+"""``(sliding_end, loads_mid, stuck) -> (friction, stuck)``: the held rule of an event cell.
+
+``sliding_end``: the contacts' sliding velocities at the end of the cell without friction;
+``loads_mid``: the friction loads at its middle; ``stuck``: per contact, whether it stuck in the
+previous cell (for the breakaway level). Lists of floats and bools: the laws are a handful of
+scalar operations, cheaper in Python than in numpy."""
+
+
+@dataclass(frozen=True)
+class LinearPlant:
+    """The continuous-time linear part of a platform model and the structure of its friction.
+
+    Notes
+    -----
+    ``x' = state x + force F + disturbance d + friction f``. Sliding friction on input k
+    (of contact ``friction_contact[k]``) is ``f_k = -sgn(s_c) (friction_base_k +
+    sum_l friction_load_gain[k, l] |load_l|)``, with ``s = sliding_velocity @ x`` and
+    ``load = friction_load @ x + friction_load_offset``. A stuck contact c is held by friction
+    input ``stick_input[c]`` up to ``breakaway_factor`` times that input's sliding capacity.
+    ``output @ x`` is the measurement:
+    positions then velocities in contract.STATE_JOINTS order, the scales unquantised.
+    """
+
+    state: np.ndarray  # (n, n)
+    force: np.ndarray  # (n, 2): the two applied motor forces, N
+    disturbance: np.ndarray  # (n, nd)
+    friction: np.ndarray  # (n, nf)
+    sliding_velocity: np.ndarray  # (ns, n)
+    friction_load: np.ndarray  # (nl, n)
+    friction_load_offset: np.ndarray  # (nl,)
+    friction_contact: np.ndarray  # (nf,) int
+    friction_base: np.ndarray  # (nf,)
+    friction_load_gain: np.ndarray  # (nf, nl)
+    stick_input: np.ndarray  # (ns,) int: the friction input that holds a stuck contact
+    breakaway_factor: float  # static over sliding capacity
+    output: np.ndarray  # (16, n)
+
+    def sliding_friction(self, x: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """Friction inputs (nf,) for the contacts' sliding directions (ns,), e.g. sgn(s)."""
+        loads = np.abs(self.friction_load @ x + self.friction_load_offset)
+        capacity = self.friction_base + self.friction_load_gain @ loads
+        return -direction[self.friction_contact] * capacity
+
+
+def current_loop_augmented(plant: LinearPlant, time_constant_s: float) -> tuple:
+    """State matrix and command input of the plant with the two current-loop lag states.
+
+    Notes
+    -----
+    ``X = [x, F]``, ``F' = (F_cmd - F) / tau``: ``A_aug = [[A, B_F], [0, -I/tau]]``,
+    ``B_cmd = [0; I/tau]``. Returns (A_aug, B_cmd, B_disturbance, B_friction).
+    """
+    n = plant.state.shape[0]
+    a = np.zeros((n + 2, n + 2))
+    a[:n, :n] = plant.state
+    a[:n, n:] = plant.force
+    a[n:, n:] = -np.eye(2) / time_constant_s
+    command = np.vstack([np.zeros((n, 2)), np.eye(2) / time_constant_s])
+    disturbance = np.vstack([plant.disturbance, np.zeros((2, plant.disturbance.shape[1]))])
+    friction = np.vstack([plant.friction, np.zeros((2, plant.friction.shape[1]))])
+    return a, command, disturbance, friction
+
+
+def period_pieces(period_s: float, substeps: int, delay_s: float) -> list[tuple[float, bool, int]]:
+    """(length, new command?, substep index) of the pieces a period is integrated in."""
+    h = period_s / substeps
+    pieces = []
+    for j in range(substeps):
+        start, end = j * h, (j + 1) * h
+        if start < delay_s < end and not np.isclose(delay_s, end, rtol=0.0, atol=1e-15):
+            pieces += [(delay_s - start, False, j), (end - delay_s, True, j)]
+        else:
+            pieces.append((h, end > delay_s + 1e-15, j))
+    return pieces
+
+
+GAUSS_LEGENDRE_3 = tuple(zip(*np.polynomial.legendre.leggauss(3), strict=True))
+
+
+def kink_integrals(start: float, start_rate: float, end: float, end_rate: float,
+                   duration_s: float) -> tuple[float, float, float]:
+    """``I_m = int_tau^c (c - t)^(m-1) / (m-1)! |load(t)| dt``, m = 1, 2, 3, after a crossing.
+
+    Notes
+    -----
+    The load over the cell ``[0, c]`` is the cubic Hermite interpolant of its values and rates
+    at both ends; its zero tau by Newton from the linear estimate; the integrals by 3-point
+    Gauss-Legendre quadrature on ``[tau, c]`` (exact for these degree-5 integrands).
+    """
+    c = duration_s
+    a0, a1 = start, c * start_rate
+    a2 = -3.0 * start - 2.0 * c * start_rate + 3.0 * end - c * end_rate
+    a3 = 2.0 * start + c * start_rate - 2.0 * end + c * end_rate
+    s = start / (start - end)
+    for _ in range(3):
+        slope = (3.0 * a3 * s + 2.0 * a2) * s + a1
+        if slope == 0.0:
+            break
+        s = min(1.0, max(0.0, s - (((a3 * s + a2) * s + a1) * s + a0) / slope))
+    half, middle = 0.5 * (1.0 - s), 0.5 * (1.0 + s)
+    sign_after = c * half if end > 0.0 else -c * half
+    i1 = i2 = i3 = 0.0
+    for node, weight in GAUSS_LEGENDRE_3:
+        t = middle + half * node
+        value = sign_after * weight * (((a3 * t + a2) * t + a1) * t + a0)
+        rest = c * (1.0 - t)
+        i1 += value
+        i2 += value * rest
+        i3 += value * rest * rest * 0.5
+    return i1, i2, i3
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """The exact maps of one friction pattern and its kink corrections.
+
+    ``maps[length][k - 1]``: the map over k cells of that piece length; ``kink[:, 3 l:3 l + 3]``:
+    the state and observation change per unit ``I_1, I_2, I_3`` when load l changes sign.
+    """
+
+    maps: list[list[np.ndarray]]
+    kink: np.ndarray
+
+
+class PiecewiseExactIntegrator:
+    """Steps ``X = [x, F]`` (plant state and applied motor forces) over one control period.
+
+    Notes
+    -----
+    The work vector is ``w = [X, F_cmd, d, 1]``; every map takes it to ``[X, observed]`` at
+    the end of its duration, ``observed = [sliding velocities (ns), loads (nl), stick slacks
+    (2 ns), load rates (nl)]``; the 1 carries the load offsets and the constant part of the
+    friction.
+
+    A pattern is the set of stuck contacts, the sliding directions of the others and the signs
+    of the loads that feed a friction. Sliding friction is the affine feedback
+    ``f = -sgn(s) (F0 + D S_l (C_l X + o))``; a stuck contact c is the
+    constraint ``s_c = C_c X = 0``, held by the force ``f_S = -(C_S B_S)^-1 C_S X'`` through
+    its ``stick_input``, so ``X' = (I - B_S (C_S B_S)^-1 C_S)(A X + ...)``: linear too. Its
+    slacks, ``breakaway_factor (F0 + D S_l (C_l X + o)) -+ f_c``, are linear in the pattern
+    as well. A map is valid while all the pattern's signs hold at its end and the slacks are
+    positive.
+
+    A load l of a sliding contact that changes sign at tau inside a cell leaves the friction
+    short by ``Delta_l |load_l(t)|`` after tau (``Delta_l = -2 sgn(s) D_l`` through B_f,
+    projected on the constraints); the cell's end is corrected by
+    ``int_tau^c e^{A (c - t)} Delta_l |load_l(t)| dt ~ sum_m A^(m-1) Delta_l I_m``
+    (``kink_integrals``), an error of order ``(omega c)^3`` of the kink's effect.
+    """
+
+    def __init__(self, plant: LinearPlant, friction_step_factory: Callable, time_constant_s: float,
+                 period_s: float, substeps: int, delay_s: float, cells: int = 8):
+        """``friction_step_factory(G)`` returns the model's held rule (``FrictionStep``) for
+        the end-of-interval sliding velocity per unit held friction, ``G``."""
+        if substeps < 1:
+            raise ValueError(f"substeps: must be >= 1, got {substeps}")
+        if cells < 1:
+            raise ValueError(f"cells: must be >= 1, got {cells}")
+        if not 0.0 <= delay_s <= period_s:
+            raise ValueError(f"computation_delay_s: must lie in [0, period {period_s} s],"
+                             f" got {delay_s}")
+        self.plant, self.substeps, self.cells = plant, substeps, cells
+        a, b_cmd, b_d, b_f = current_loop_augmented(plant, time_constant_s)
+        self._a, self._b_friction = a, b_f
+        self.n_states = n = a.shape[0]
+        n_d = b_d.shape[1]
+        self._inputs = np.hstack([b_cmd, b_d, np.zeros((n, 1))])
+        self._command = slice(n, n + 2)
+        self._disturbance = slice(n + 2, n + 2 + n_d)
+        self.n_work = n + 3 + n_d
+        self.n_sliding = ns = plant.sliding_velocity.shape[0]
+        self.n_loads = nl = plant.friction_load.shape[0]
+        self.n_signed = ns + nl + 2 * ns
+        self._sliding_rows = np.hstack([plant.sliding_velocity, np.zeros((ns, 2))])
+        self._load_rows = np.hstack([plant.friction_load, np.zeros((nl, 2))])
+        self._rates = slice(n + self.n_signed, n + self.n_signed + nl)
+        self.friction_active = bool(np.any(plant.friction_base)
+                                    or np.any(plant.friction_load_gain))
+        self._stuck_sets = {}  # per stuck set: the key prefix and the signs that matter
+        for code in range(2 ** ns):
+            stuck = np.array([bool(code >> c & 1) for c in range(ns)])
+            sliding_inputs = ~stuck[plant.friction_contact]
+            kink_loads = np.any(plant.friction_load_gain[sliding_inputs] != 0.0, axis=0)
+            capacity_loads = np.any(plant.friction_load_gain[plant.stick_input[stuck]] != 0.0,
+                                    axis=0)
+            relevant = np.concatenate([~stuck, kink_loads | capacity_loads, stuck, stuck])
+            slack_positive = np.concatenate([np.zeros(ns + nl, dtype=bool), stuck, stuck])
+            self._stuck_sets[tuple(stuck.tolist())] = (stuck, stuck.tobytes(), relevant,
+                                                        slack_positive, kink_loads)
+        self.pieces = period_pieces(period_s, substeps, delay_s)
+        self.lengths = sorted({round(length, 15) for length, _, _ in self.pieces})
+        self._piece_length_index = [self.lengths.index(round(length, 15))
+                                    for length, _, _ in self.pieces]
+        self._cell_s = [length / cells for length in self.lengths]
+        # Friction-free maps over k cells of each piece length, k = 1..cells (all of a piece
+        # without friction, one cell for the held rule), and what the held rule needs over a
+        # cell: the loads at its middle and the held friction's effect.
+        free = self._observation(a, self._inputs)
+        self._free, self._free_mid_loads, self._friction_effect, self._held_steps = [], [], [], []
+        for cell in self._cell_s:
+            self._free.append(self._maps(a, self._inputs, free, cell, cells))
+            mid = self._maps(a, self._inputs, free, cell / 2.0)[0]
+            self._free_mid_loads.append(mid[n + ns:n + ns + nl])
+            gamma_f = self._zoh_with(a, b_f, cell)
+            effect = np.vstack([gamma_f, free[:, :n] @ gamma_f])
+            effect[n + self.n_signed:] += self._load_rows @ b_f  # the rates see f too
+            self._friction_effect.append(effect)
+            self._held_steps.append(friction_step_factory(effect[n:n + ns]))
+        self._patterns: dict[bytes, Pattern] = {}
+        self.output = np.hstack([plant.output, np.zeros((plant.output.shape[0], 2))])
+        self.work = np.zeros(self.n_work)
+        self.reset(np.zeros(n))
+
+    def _observation(self, a: np.ndarray, inputs: np.ndarray,
+                     stick: np.ndarray | None = None) -> np.ndarray:
+        """Rows of ``observed`` as functions of ``[X, w[n:]]`` for ``X' = a X + inputs w[n:]``;
+        ``stick``: the (2 ns) rows of the stick slacks (zero if None)."""
+        ns, nl, n = self.n_sliding, self.n_loads, self.n_states
+        zeros_in = np.zeros((ns + nl, inputs.shape[1]))
+        observed = np.vstack([
+            np.hstack([np.vstack([self._sliding_rows, self._load_rows]), zeros_in]),
+            stick if stick is not None else np.zeros((2 * ns, n + inputs.shape[1])),
+            self._load_rows @ np.hstack([a, inputs])])
+        observed[ns:ns + nl, -1] += self.plant.friction_load_offset
+        return observed
+
+    def _zoh_with(self, a: np.ndarray, b: np.ndarray, duration_s: float) -> np.ndarray:
+        """``Gamma(t) = int_0^t e^{A s} ds B``."""
+        n, m = a.shape[0], b.shape[1]
+        block = np.zeros((n + m, n + m))
+        block[:n, :n], block[:n, n:] = a, b
+        return scipy.linalg.expm(block * duration_s)[:n, n:]
+
+    def _maps(self, a: np.ndarray, inputs: np.ndarray, observation: np.ndarray,
+              duration_s: float, count: int = 1) -> list[np.ndarray]:
+        """Maps of w over ``k duration_s``, k = 1..count, for ``X' = a X + inputs w[n:]``.
+
+        Built from one expm by ``Phi_(k+1) = Phi_1 Phi_k``, ``Gamma_(k+1) = Phi_1 Gamma_k +
+        Gamma_1``; each is ``[step; observation [step; 0 I]]``.
+        """
+        n, m = self.n_states, inputs.shape[1]
+        block = np.zeros((n + m, n + m))
+        block[:n, :n], block[:n, n:] = a, inputs
+        one_step = scipy.linalg.expm(block * duration_s)[:n, :]
+        step = one_step.copy()
+        maps = []
+        for _ in range(count):
+            observed = observation[:, :n] @ step
+            observed[:, n:] += observation[:, n:]
+            maps.append(np.vstack([step, observed]))
+            step = one_step[:, :n] @ step
+            step[:, n:] += one_step[:, n:]
+        return maps
+
+    def _pattern(self, key: bytes, stuck: np.ndarray, signs: np.ndarray) -> Pattern:
+        """The maps of one pattern, cached; signs: ``observed[:n_signed] > 0``."""
+        pattern = self._patterns.get(key)
+        if pattern is None:
+            p, n, ns, nl = self.plant, self.n_states, self.n_sliding, self.n_loads
+            plus_minus = np.where(signs, 1.0, -1.0)
+            load_sign = plus_minus[ns:ns + nl]
+            sliding_inputs = ~stuck[p.friction_contact]
+            direction = plus_minus[:ns][p.friction_contact] * sliding_inputs
+            gain = -direction[:, None] * p.friction_load_gain * load_sign
+            feedback = np.hstack([gain @ p.friction_load, np.zeros((gain.shape[0], 2))])
+            a = self._a + self._b_friction @ feedback
+            inputs = self._inputs.copy()
+            inputs[:, -1] = self._b_friction @ (-direction * p.friction_base
+                                                + gain @ p.friction_load_offset)
+            jump = self._b_friction @ (-2.0 * direction[:, None] * p.friction_load_gain)
+            stick = np.zeros((2 * ns, n + inputs.shape[1]))
+            if stuck.any():
+                through = self._b_friction[:, p.stick_input[stuck]]
+                constrained = self._sliding_rows[stuck]
+                solve = np.linalg.inv(constrained @ through)
+                forces = -solve @ constrained @ np.hstack([a, inputs])
+                projection = np.eye(n) - through @ solve @ constrained
+                a, inputs, jump = projection @ a, projection @ inputs, projection @ jump
+                capacity_gain = (p.breakaway_factor * p.friction_load_gain[p.stick_input[stuck]]
+                                 * load_sign)
+                capacity = np.hstack([capacity_gain @ self._load_rows,
+                                      np.zeros((forces.shape[0], inputs.shape[1]))])
+                capacity[:, -1] = (p.breakaway_factor * p.friction_base[p.stick_input[stuck]]
+                                   + capacity_gain @ p.friction_load_offset)
+                stick[:ns][stuck] = capacity - forces
+                stick[ns:][stuck] = capacity + forces
+            observation = self._observation(a, inputs, stick)
+            maps = [self._maps(a, inputs, observation, cell, self.cells)
+                    for cell in self._cell_s]
+            kink = np.hstack([np.vstack([columns, observation[:, :n] @ columns])
+                              for columns in (np.column_stack([d, a @ d, a @ a @ d])
+                                              for d in jump.T)])
+            pattern = self._patterns[key] = Pattern(maps, kink)
+        return pattern
+
+    @property
+    def state(self) -> np.ndarray:
+        """``X = [x, F]`` (a view: writing to it changes the integrator's state)."""
+        return self.work[:self.n_states]
+
+    def reset(self, state: np.ndarray) -> None:
+        """Set X; contacts at rest start stuck (static friction holds them)."""
+        n = self.n_states
+        self.work[:] = 0.0
+        self.work[-1] = 1.0
+        self.work[:n] = state
+        self._observed = self._observation(self._a, self._inputs) @ self.work
+        self._set_stuck([s == 0.0 for s in self._observed[:self.n_sliding].tolist()])
+
+    def advance(self, command_previous: np.ndarray, command_new: np.ndarray,
+                disturbance_per_substep: np.ndarray | None) -> None:
+        """One control period: commands (2,) each, disturbances (substeps, nd) or None."""
+        w = self.work
+        for (_, new_command, j), length_index in zip(self.pieces, self._piece_length_index,
+                                                     strict=True):
+            w[self._command] = command_new if new_command else command_previous
+            if disturbance_per_substep is not None:
+                w[self._disturbance] = disturbance_per_substep[j]
+            self._advance_piece(length_index)
+
+    def _commit(self, z: np.ndarray) -> None:
+        n = self.n_states
+        self.work[:n], self._observed = z[:n], z[n:]
+
+    def _advance_piece(self, length_index: int) -> None:
+        remaining = self.cells
+        if not self.friction_active:
+            self._commit(self._free[length_index][remaining - 1] @ self.work)
+            return
+        while remaining > 0:
+            taken = self._advance_exact(length_index, remaining)
+            if taken == 0:  # a contact stops, reverses or breaks away in the next cell
+                self._advance_held(length_index)
+                taken = 1
+            remaining -= taken
+
+    def _advance_exact(self, length_index: int, remaining: int) -> int:
+        """Advance up to ``remaining`` cells with the exact maps; the cells taken (0: an
+        event for the held rule in the next cell).
+
+        Steps to the end, or to the last cell boundary before the first change of pattern
+        (located by linear interpolation, then halving), or through the next cell if no
+        contact changes state in it (with the kink correction for loads that change sign).
+        The current pattern is kept while its maps hold (the common case: one matvec).
+        """
+        w, n, ns, nl, n_signed = (self.work, self.n_states, self.n_sliding, self.n_loads,
+                                  self.n_signed)
+        stuck, prefix, relevant, slack_positive, kink_loads = self._stuck_set
+        if self._current is None:
+            signs = (self._observed[:n_signed] > 0.0) & relevant | slack_positive  # slack > 0
+            body = signs.tobytes()
+            self._current = body, signs, self._pattern(prefix + body, stuck, signs)
+        body, signs, pattern = self._current
+        maps = pattern.maps[length_index]
+        z = maps[remaining - 1] @ w
+        end_signs = (z[n:n + n_signed] > 0.0) & relevant
+        if end_signs.tobytes() == body:
+            self._commit(z)
+            return remaining
+        self._current = None
+        changed = np.flatnonzero(end_signs != signs)
+        start, end = self._observed[changed], z[n + changed]
+        crossing = start * end < 0.0  # else the start value is stale (just after an event)
+        fraction = np.where(crossing, start / np.where(crossing, start - end, 1.0), 0.0)
+        taken = int(float(np.min(fraction)) * remaining)
+        while taken > 0:
+            z = maps[taken - 1] @ w
+            if ((z[n:n + n_signed] > 0.0) & relevant).tobytes() == body:
+                self._commit(z)
+                return taken
+            taken //= 2
+        z = maps[0] @ w
+        end_signs = (z[n:n + n_signed] > 0.0) & relevant
+        contact_change = end_signs != signs
+        if contact_change[:ns].any() or contact_change[ns + nl:].any():
+            return 0
+        loads = np.flatnonzero(contact_change[ns:ns + nl] & kink_loads)
+        if loads.size:
+            z = z + self._kink_correction(pattern, loads, z, length_index)
+        self._commit(z)
+        return 1
+
+    def _kink_correction(self, pattern: Pattern, loads: np.ndarray, z: np.ndarray,
+                         length_index: int) -> np.ndarray:
+        """The correction of one cell's end for the loads that changed sign within it."""
+        ns, rate = self.n_sliding, self._rates.start - self.n_states
+        start, end = self._observed, z[self.n_states:]
+        cell = self._cell_s[length_index]
+        integrals = []
+        for load in loads.tolist():
+            integrals += kink_integrals(float(start[ns + load]), float(start[rate + load]),
+                                        float(end[ns + load]), float(end[rate + load]), cell)
+        columns = (3 * loads[:, None] + np.arange(3)).ravel()
+        return pattern.kink[:, columns] @ np.array(integrals)
+
+    def _advance_held(self, length_index: int) -> None:
+        """One cell with friction held by the model's implicit stick rule."""
+        w, n, ns = self.work, self.n_states, self.n_sliding
+        z = self._free[length_index][0] @ w
+        mid_loads = self._free_mid_loads[length_index] @ w
+        friction, stuck = self._held_steps[length_index](z[n:n + ns].tolist(),
+                                                         mid_loads.tolist(), self.stuck)
+        self._commit(z + self._friction_effect[length_index] @ np.array(friction))
+        self._set_stuck(stuck)
+
+    def _set_stuck(self, stuck: list) -> None:
+        self.stuck = stuck
+        self._stuck_set = self._stuck_sets[tuple(stuck)]
+        self._current = None
+
+    def measurement(self) -> np.ndarray:
+        """Positions then velocities (16,), STATE_JOINTS order, scales unquantised."""
+        return self.output @ self.work[:self.n_states]
