@@ -53,8 +53,14 @@ class RunOptions:
 class RunResult:
     bag: Path
     steps: int
-    wall_s: float
+    wall_s: float  # from the start of the processes to the last step
+    loop_s: float  # from the first complete step to the last: the steady loop
     log_dir: Path
+
+    @property
+    def step_cost_s(self) -> float:
+        """Wall time per step of the running loop (start-up excluded)."""
+        return self.loop_s / max(self.steps - 1, 1)
 
 
 class _Progress:
@@ -140,6 +146,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
 
             started = time.monotonic()
             last_change = [started, 0]
+            first_step = [None]
 
             def watch() -> None:
                 done = recorder.complete_steps
@@ -147,6 +154,8 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 now = time.monotonic()
                 if done != last_change[1]:
                     last_change[:] = [now, done]
+                    if first_step[0] is None:
+                        first_step[0] = (now, done)
                 if done >= steps:
                     outcome.set_result("") if not outcome.done() else None
                     return
@@ -177,4 +186,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
     if reason:
         raise GraphError(f"{experiment.name}: {reason} (bag closed with {done} steps: "
                          f"{bag_dir})")
-    return RunResult(bag_dir, done, time.monotonic() - started, log_dir)
+    finished = time.monotonic()
+    first_time, first_done = first_step[0]
+    return RunResult(bag_dir, done, finished - started,
+                     (finished - first_time) * (done - 1) / max(done - first_done, 1), log_dir)

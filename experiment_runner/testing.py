@@ -110,15 +110,15 @@ class GraphHarness:
     def act_as_controller(self, policy: Callable[[contract.PlatformMeasurement], np.ndarray]):
         """Answer every state with ``policy(measurement)`` (repeats get the same answer)."""
         pub = self.publisher(contract.COMMAND_TOPIC, JointState)
-        answered: dict[int, JointState] = {}
+        answered: dict[int, bytes] = {}
 
-        def on_state(msg: JointState) -> None:
-            m = messages.parse_state(msg)
+        def on_state(cdr: bytes) -> None:
+            m = messages.decode_state(cdr)
             if m.time_ns not in answered:
-                answered[m.time_ns] = messages.command_message(m.time_ns, policy(m))
+                answered[m.time_ns] = messages.encode_command(m.time_ns, policy(m))
             pub.publish(answered[m.time_ns])
         self._keep += [pub, self.probe.create_subscription(JointState, contract.STATE_TOPIC,
-                                                           on_state, CONTROL_QOS)]
+                                                           on_state, CONTROL_QOS, raw=True)]
 
     def call(self, service: str, srv_type: type, request: Any, timeout_s: float = 10.0) -> Any:
         client = self.probe.create_client(srv_type, service)

@@ -3,13 +3,13 @@
 Shared by all nodes of the graph for what is common to them (stamps, diagnostics, the state
 and command layouts), so that no node builds or parses these messages on its own.
 """
-import array
 import math
+import struct
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rosgraph_msgs.msg import Clock
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from platform_sim import contract
@@ -32,66 +32,124 @@ def to_ns(stamp: Time) -> int:
     return stamp.sec * _NS + stamp.nanosec
 
 
-def _doubles(values: np.ndarray) -> array.array:
-    out = array.array("d")
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
-    return out
+class JointStateCodec:
+    """CDR bytes of a sensor_msgs/JointState with fixed joint names, both ways, without rclpy.
+
+    The graph's per-step messages differ only in their stamp and their numbers, so the bytes
+    around them are computed once; encoding is a copy of floats into a template and decoding a
+    view at fixed offsets. Building and converting a Python message object per step costs
+    several times more than the DDS write itself. ``fields`` are the filled arrays (one value
+    per joint), the other float arrays are empty. Padding bytes are zero, so equal numbers give
+    equal bytes: runs can be compared by hashing payloads.
+    """
+
+    FIELDS = ("position", "velocity", "effort")
+
+    def __init__(self, names: tuple[str, ...], fields: tuple[str, ...], frame_id: str) -> None:
+        self.names, self.fields = names, fields
+        body = bytearray(_string(frame_id))  # after the 8 stamp bytes of the body
+        body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(names))
+        for name in names:
+            body += b"\0" * (-len(body) % 4) + _string(name)
+        self._offsets = []
+        for f in self.FIELDS:
+            body += b"\0" * (-len(body) % 4)
+            if f in fields:
+                body += struct.pack("<I", len(names))
+                body += b"\0" * (-(len(body) + 8) % 8)  # doubles align to 8 in the body
+                self._offsets.append(len(body) + 8)
+                body += bytes(8 * len(names))
+            else:
+                body += struct.pack("<I", 0)
+        self._template = bytearray(_ENCAPSULATION + bytes(8) + body)
+        self._fixed = [(a, b, bytes(self._template[a:b])) for a, b in self._fixed_ranges()]
+        self._size = len(self._template)
+
+    def _fixed_ranges(self):
+        """Byte ranges of the template that every valid message shares (all but the values)."""
+        start = 12
+        for offset in self._offsets:
+            yield start, offset + 4
+            start = offset + 4 + 8 * len(self.names)
+        yield start, len(self._template)
+
+    def encode(self, time_ns: int, *arrays: np.ndarray) -> bytes:
+        out = self._template
+        struct.pack_into("<iI", out, 4, time_ns // _NS, time_ns % _NS)
+        for offset, values in zip(self._offsets, arrays, strict=True):
+            out[offset + 4:offset + 4 + 8 * len(self.names)] = np.asarray(
+                values, dtype="<f8").tobytes()
+        return bytes(out)
+
+    def decode(self, cdr: bytes) -> tuple[int, list[np.ndarray]]:
+        """(stamp in ns, the filled arrays); BadMessage if the layout or a value is wrong."""
+        if len(cdr) != self._size or cdr[:4] != _ENCAPSULATION or any(
+                cdr[a:b] != fixed for a, b, fixed in self._fixed):
+            raise BadMessage(self._describe(cdr))
+        sec, nanosec = struct.unpack_from("<iI", cdr, 4)
+        n = len(self.names)
+        arrays = [np.frombuffer(cdr, "<f8", n, offset + 4) for offset in self._offsets]
+        if not math.isfinite(sum(map(math.fsum, arrays))):  # one pass; inf - inf is nan too
+            for field, values in zip(self.fields, arrays, strict=True):
+                if not np.all(np.isfinite(values)):
+                    raise BadMessage(f"{field} has a non-finite value: {values.tolist()}")
+        return sec * _NS + nanosec, arrays
+
+    def _describe(self, cdr: bytes) -> str:
+        """What is wrong with a message that does not fit the layout, in the message's terms."""
+        try:
+            msg = deserialize_message(cdr, JointState)
+        except Exception as exc:  # noqa: BLE001 - any failure means: not a JointState
+            return f"not a valid JointState ({exc})"
+        if tuple(msg.name) != self.names:
+            return f"joint names {list(msg.name)} != {list(self.names)}"
+        for f in self.FIELDS:
+            expected = len(self.names) if f in self.fields else 0
+            if len(getattr(msg, f)) != expected:
+                return f"{f} has {len(getattr(msg, f))} entries, expected {expected}"
+        return f"unexpected frame_id {msg.header.frame_id!r} or encoding"
 
 
-def clock_message(time_ns: int) -> Clock:
-    return Clock(clock=to_stamp(time_ns))
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
 
 
-def state_message(m: PlatformMeasurement) -> JointState:
-    msg = JointState()
-    msg.header.stamp = to_stamp(m.time_ns)
-    msg.header.frame_id = contract.STATE_FRAME
-    msg.name = list(contract.STATE_JOINTS)
-    msg.position = _doubles(m.position)
-    msg.velocity = _doubles(m.velocity)
+def _string(text: str) -> bytes:
+    """A CDR string (at a 4-aligned offset): its length with the NUL, the bytes, the NUL."""
+    data = text.encode() + b"\0"
+    return struct.pack("<I", len(data)) + data
+
+
+STATE_CODEC = JointStateCodec(contract.STATE_JOINTS, JointStateCodec.FIELDS, contract.STATE_FRAME)
+COMMAND_CODEC = JointStateCodec(contract.MOTOR_JOINTS, ("effort",), contract.STATE_FRAME)
+
+
+def clock_cdr(time_ns: int) -> bytes:
+    return _ENCAPSULATION + struct.pack("<iI", time_ns // _NS, time_ns % _NS)
+
+
+def encode_state(m: PlatformMeasurement) -> bytes:
     effort = np.zeros(len(contract.STATE_JOINTS))
     effort[[contract.SCALE_1, contract.SCALE_2]] = m.applied_force_n
-    msg.effort = _doubles(effort)
-    return msg
+    return STATE_CODEC.encode(m.time_ns, m.position, m.velocity, effort)
 
 
-def _checked(msg: JointState, names: tuple[str, ...], fields: tuple[str, ...]) -> None:
-    if tuple(msg.name) != names:
-        raise BadMessage(f"joint names {list(msg.name)} != {list(names)}")
-    for f in fields:
-        values = getattr(msg, f)
-        if len(values) != len(names):
-            raise BadMessage(f"{f} has {len(values)} entries, expected {len(names)}")
-        if not all(map(math.isfinite, values)):
-            raise BadMessage(f"{f} has a non-finite value: {list(values)}")
-
-
-def parse_state(msg: JointState) -> PlatformMeasurement:
+def decode_state(cdr: bytes) -> PlatformMeasurement:
     """The measurement in a state message; BadMessage if it is malformed or not finite."""
-    _checked(msg, contract.STATE_JOINTS, ("position", "velocity", "effort"))
-    effort = np.frombuffer(msg.effort, dtype=np.float64)
-    return PlatformMeasurement(
-        time_ns=to_ns(msg.header.stamp),
-        position=np.frombuffer(msg.position, dtype=np.float64).copy(),
-        velocity=np.frombuffer(msg.velocity, dtype=np.float64).copy(),
-        applied_force_n=effort[[contract.SCALE_1, contract.SCALE_2]].copy())
+    time_ns, (position, velocity, effort) = STATE_CODEC.decode(cdr)
+    return PlatformMeasurement(time_ns=time_ns, position=position, velocity=velocity,
+                               applied_force_n=effort[[contract.SCALE_1, contract.SCALE_2]])
 
 
-def command_message(time_ns: int, forces_n: np.ndarray) -> JointState:
+def encode_command(time_ns: int, forces_n: np.ndarray) -> bytes:
     if not np.all(np.isfinite(forces_n)):
         raise BadMessage(f"refusing to publish a non-finite force {forces_n}")
-    msg = JointState()
-    msg.header.stamp = to_stamp(time_ns)
-    msg.header.frame_id = contract.STATE_FRAME
-    msg.name = list(contract.MOTOR_JOINTS)
-    msg.effort = _doubles(forces_n)
-    return msg
+    return COMMAND_CODEC.encode(time_ns, forces_n)
 
 
-def parse_command(msg: JointState) -> tuple[int, np.ndarray]:
+def decode_command(cdr: bytes) -> tuple[int, np.ndarray]:
     """(stamp in ns, the two motor forces in N); BadMessage if malformed or not finite."""
-    _checked(msg, contract.MOTOR_JOINTS, ("effort",))
-    return to_ns(msg.header.stamp), np.frombuffer(msg.effort, dtype=np.float64).copy()
+    time_ns, (forces,) = COMMAND_CODEC.decode(cdr)
+    return time_ns, forces.copy()
 
 
 def diagnostics_message(time_ns: int, statuses: list[DiagnosticStatus]) -> DiagnosticArray:

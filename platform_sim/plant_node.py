@@ -49,7 +49,8 @@ class PlantNode(Node):
         self.state_pub = self.create_publisher(JointState, contract.STATE_TOPIC, qos)
         self.diag_pub = self.create_publisher(messages.DiagnosticArray,
                                               contract.DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(JointState, contract.COMMAND_TOPIC, self._on_command, qos)
+        self.create_subscription(JointState, contract.COMMAND_TOPIC, self._on_command, qos,
+                                 raw=True)
         self.create_subscription(UInt64, contract.RECORDER_ACK_TOPIC, self._on_ack, qos)
         self.create_service(SetBool, "/platform/servo_on", self._on_servo_on)
         self.create_service(Trigger, "/platform/emergency_stop", self._on_emergency_stop)
@@ -66,7 +67,7 @@ class PlantNode(Node):
 
     # -- the loop ------------------------------------------------------------------------
     def _messages_for(self, m: contract.PlatformMeasurement):
-        return messages.clock_message(m.time_ns), messages.state_message(m)
+        return messages.clock_cdr(m.time_ns), messages.encode_state(m)
 
     def _publish_if_allowed(self) -> None:
         if self.alarm or not self.protocol.may_publish():
@@ -84,9 +85,9 @@ class PlantNode(Node):
             self.get_logger().warning(f"rejected a command ({self.last_reason})")
             self._publish_diagnostics()
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, cdr: bytes) -> None:
         try:
-            stamp_ns, forces = messages.parse_command(msg)
+            stamp_ns, forces = messages.decode_command(cdr)
         except messages.BadMessage as exc:
             self._reject("malformed_command", str(exc))
             return

@@ -49,7 +49,7 @@ class ControllerNode(Node):
         self.counts: Counter = Counter()
         self.last_reason = ""
         self._last_stamp_ns = -1
-        self._last_command: JointState | None = None
+        self._last_command: bytes | None = None
         self._last_state_wall = None
         self._stale = False
 
@@ -59,7 +59,8 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(JointState, contract.COMMAND_TOPIC, control)
         self.diag_pub = self.create_publisher(messages.DiagnosticArray,
                                               contract.DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state, control)
+        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state, control,
+                                 raw=True)
         self.create_subscription(JointTrajectory, contract.TRAJECTORY_TOPIC,
                                  self._on_trajectory, latched)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -90,12 +91,17 @@ class ControllerNode(Node):
             self.get_logger().warning(f"rejected ({self.last_reason})")
             self._publish_diagnostics()
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, cdr: bytes) -> None:
         self._last_state_wall = time.monotonic()
         if self._stale:
             self._stale = False
             self._publish_diagnostics()
-        stamp_ns = messages.to_ns(msg.header.stamp)
+        try:
+            measurement = messages.decode_state(cdr)
+        except messages.BadMessage as exc:
+            self._reject("malformed_state", str(exc))
+            return
+        stamp_ns = measurement.time_ns
         if stamp_ns == self._last_stamp_ns and self._last_command is not None:
             self.command_pub.publish(self._last_command)  # a repeat: the same answer again
             self.counts["repeated_states"] += 1
@@ -106,17 +112,12 @@ class ControllerNode(Node):
         if self.trajectory is None:
             self.counts["states_before_trajectory"] += 1
             return
-        try:
-            measurement = messages.parse_state(msg)
-        except messages.BadMessage as exc:
-            self._reject("malformed_state", str(exc))
-            return
         if self._pending_params is not None:
             self.law.set_parameters(self._pending_params)
             self._pending_params = None
         try:
             forces = self.law.compute(measurement, self.trajectory.sample(stamp_ns))
-            command = messages.command_message(stamp_ns, forces)
+            command = messages.encode_command(stamp_ns, forces)
         except ValueError as exc:
             self._reject("non_finite_output", str(exc))
             return

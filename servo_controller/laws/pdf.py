@@ -20,6 +20,11 @@ integral action that removes the Coulomb-friction offset (notes 3(a)). The P ter
 the measured velocity, so a ramp at speed v lags by about |PK2V| v / PK1V (8 mm on the 30 mm,
 1 s cyclic move with the reduced gains); kaff does not remove that lag.
 
+An injected test signal e_i (``excitation``, see ``laws/excitation.py``) is added to r_i
+(``position_command``), to Vcmd_i at every velocity-loop period (``velocity_command``, FANUC's
+velocity-loop frequency response) or to F_i before the filters (``force``, the torque-command
+injection of an identification).
+
 At the first period after ``reset`` the platform's own position is taken as the previous
 move command, so a reference that starts away from the platform is a step at t = 0.
 """
@@ -33,6 +38,7 @@ from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
 from servo_controller.laws.common import check_finite_forces, check_reference, design_warning
+from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.laws.filters import (
     IDENTITY,
     DiscreteFilter,
@@ -111,6 +117,9 @@ class PdfParameters:
     design_model: PlatformParameters = field(default_factory=PlatformParameters, metadata=spec(
         "the servo's own copy of the plant parameters: motor geometry d1, d2 (per-motor"
         " references, scale feedback) and mass m (acceleration feed-forward)"))
+    excitation: Excitation = field(default_factory=Excitation, metadata=spec(
+        "injected test signal (identification, frequency responses): added to the force"
+        " command before the filters, to the velocity command or to the position command"))
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -324,6 +333,7 @@ class PdfServo:
         self._notch.set_coefficients(*notch)
         self._motor_geometry = _motor_geometry(model)
         self._motor_masses = motor_masses_kg(params)
+        self._excitation = ExcitationSignal(params.excitation)
         self.parameters = params
 
     @property
@@ -364,17 +374,26 @@ class PdfServo:
         p = self.parameters
         position = np.array([feedback.y1, feedback.y2])
         velocity = np.array([feedback.v1, feedback.v2])
+        injection = p.excitation.injection
+        injected = (self._excitation.per_motor(measurement.time_ns)
+                    if p.excitation.is_active else np.zeros(2))
         if self._ticks % p.position_loop_ratio == 0:
-            self._position_loop(position, self._motor_geometry @ reference.position)
+            position_command = self._motor_geometry @ reference.position
+            if injection == "position_command":
+                position_command = position_command + injected
+            self._position_loop(position, position_command)
         self._ticks += 1
         g = p.velocity_gain_scale
         bound = p.integrator_limit_n / (g * p.pk1v) if p.pk1v > 0.0 else 0.0
+        velocity_command = self._velocity_command + (
+            injected if injection == "velocity_command" else 0.0)
         integrator = np.clip(self._integrator_m + self.period_s
-                             * (self._velocity_command - velocity), -bound, bound)
+                             * (velocity_command - velocity), -bound, bound)
         acceleration = self._motor_geometry @ reference.acceleration
         command = check_finite_forces(
             g * (p.pk1v * integrator + p.pk2v * velocity)
-            + p.acceleration_feedforward * self._motor_masses * acceleration)
+            + p.acceleration_feedforward * self._motor_masses * acceleration
+            + (injected if injection == "force" else 0.0))
         self._integrator_m = integrator
         filtered = self._notch.step(self._torque_filter.step(command))
         return check_finite_forces(np.clip(filtered, -p.force_limit_n, p.force_limit_n))

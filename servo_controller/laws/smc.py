@@ -15,6 +15,8 @@ decays as ``e_y' = p1 e_y`` and ``e_xi' = p2 e_xi``; inside the layer ``S' = -K 
 Friction in A: the law evaluates ``A(sgn(v xi))`` with the measured v and xi, so the model's
 yaw-induced friction terms k_r, k_m (paper eq. 5, 6) are cancelled with the rest of ``H A x``;
 the Coulomb term ``W mu_s sgn(v)`` is the matched disturbance d that K must dominate.
+
+An injected test signal (``excitation``, ``laws/excitation.py``) is added to u before the clip.
 """
 from dataclasses import dataclass, field
 
@@ -25,6 +27,7 @@ from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
 from servo_controller.laws.common import check_finite_forces, check_reference, design_warning
+from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.reference import ReferenceSample
 
 SWITCHING_LAWS = ("saturation", "sign")
@@ -63,9 +66,14 @@ class SmcParameters:
     design_model: PlatformParameters = field(default_factory=PlatformParameters, metadata=spec(
         "the controller's own copy of the plant parameters (its design model; differ from the"
         " plant's to study mismatch)"))
+    excitation: Excitation = field(default_factory=Excitation, metadata=spec(
+        "injected test signal (identification): added to the force command"))
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        if self.excitation.injection != "force":
+            raise ValueError(f"excitation.injection: the SMC has no velocity or position"
+                             f" command; {self.excitation.injection!r} needs 'force'")
 
     @property
     def sliding_poles(self) -> np.ndarray:
@@ -323,6 +331,7 @@ class SlidingModeController:
             self.warnings.append(warning)
         self._feedback.configure(params.feedback_source, params.design_model.d1_m,
                                  params.design_model.d2_m)
+        self._excitation = ExcitationSignal(params.excitation)
         self.design, self.parameters = design, params
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
@@ -339,6 +348,8 @@ class SlidingModeController:
         a = design.state_matrix(np.sign(feedback.v * feedback.xi))
         forces = design.hb_inverse @ (design.h @ reference.state_derivative - design.h @ a @ x
                                       - design.gains * switch)
+        if p.excitation.is_active:
+            forces = forces + self._excitation.per_motor(measurement.time_ns)
         check_finite_forces(forces)
         self.sliding_variable = sliding
         return np.clip(forces, -p.force_limit_n, p.force_limit_n)

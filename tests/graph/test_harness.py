@@ -12,11 +12,11 @@ pytestmark = pytest.mark.graph
 
 
 def test_probe_steps_the_plant_in_lockstep(ros_graph):
-    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState)
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
     ros_graph.start_plant(**{"fidelity": "analytical", "loop.max_steps": 200})
     ros_graph.act_as_controller(lambda m: np.array([5.0, 5.0]))
     ros_graph.wait_for(lambda: len(states) >= 200, 30, "200 states")
-    parsed = [messages.parse_state(s) for s in states]
+    parsed = [messages.decode_state(s) for s in states]
     stamps = sorted({m.time_ns for m in parsed})
     assert stamps == [k * 1_000_000 for k in range(200)]  # one period per step, no gap
     y = [m.position[contract.Y] for m in parsed]
