@@ -7,6 +7,7 @@ configuration (latched), records every step into a bag, and stops everything by 
 and complete up to the fault, and a one-line reason.
 """
 import dataclasses
+import resource
 import sys
 import tempfile
 import time
@@ -56,6 +57,7 @@ class RunResult:
     wall_s: float  # from the start of the processes to the last step
     loop_s: float  # from the first complete step to the last: the steady loop
     log_dir: Path
+    peak_rss_mb: dict  # process name -> peak resident memory (VmHWM), runner included
 
     @property
     def step_cost_s(self) -> float:
@@ -181,6 +183,8 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             done = recorder.complete_steps
         finally:
             writer.close()
+            peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
+            peak_rss_mb["experiment_runner"] = _own_peak_rss_mb()
             stop_all(processes)
             rclpy.try_shutdown(context=context)
     if reason:
@@ -189,4 +193,9 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
     finished = time.monotonic()
     first_time, first_done = first_step[0]
     return RunResult(bag_dir, done, finished - started,
-                     (finished - first_time) * (done - 1) / max(done - first_done, 1), log_dir)
+                     (finished - first_time) * (done - 1) / max(done - first_done, 1), log_dir,
+                     peak_rss_mb)
+
+
+def _own_peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -124,6 +124,16 @@ class NodeProcess:
             return ""
         return " | ".join(text[-lines:])
 
+    def peak_rss_mb(self) -> float | None:
+        """Peak resident memory (VmHWM) while the process runs; None once it has ended."""
+        try:
+            for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+        except OSError:
+            pass
+        return None
+
     def stop(self, grace_s: float = 5.0) -> int:
         """SIGINT to the process group, SIGKILL after ``grace_s``; returns the exit code."""
         if self.popen.poll() is None:

@@ -42,6 +42,7 @@ class PlantNode(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._waiting_since = time.monotonic()
         self._last_handshake = 0.0
+        self._loop_started = self._loop_wall_s = 0.0  # wall time of steps 1..last, for users
 
         depth = max(10, loop.recorder_window_steps + 10)
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
@@ -110,8 +111,13 @@ class PlantNode(Node):
             return
         self.protocol.advanced()
         self.protocol.counts["applied_commands"] += 1
+        if self.protocol.step == 1:
+            self._loop_started = time.monotonic()
         if self.protocol.finished:
-            self.get_logger().info(f"finished {self.protocol.step} steps")
+            self._loop_wall_s = time.monotonic() - self._loop_started
+            self.get_logger().info(f"finished {self.protocol.step} steps, "
+                                   f"{self._loop_wall_s / max(self.protocol.step - 1, 1) * 1e6:.0f}"
+                                   " us per step")
             self._publish_diagnostics()
             return
         self._state_msgs = self._messages_for(self.measurement)
@@ -175,7 +181,8 @@ class PlantNode(Node):
             level, text = "OK", "servo on" if self.servo_enabled else "servo off"
         values = {"step": self.protocol.step, "sim_time_ns": self.protocol.stamp_ns,
                   "servo_enabled": self.servo_enabled, "alarm": self.alarm or "none",
-                  "finished": self.protocol.finished, **dict(self.protocol.counts)}
+                  "finished": self.protocol.finished, "loop_wall_s": self._loop_wall_s,
+                  **dict(self.protocol.counts)}
         status = messages.status("platform_sim: drives", HARDWARE_ID, level, text, values)
         self.diag_pub.publish(messages.diagnostics_message(self.protocol.stamp_ns, [status]))
 
