@@ -31,13 +31,13 @@ from experiment_runner.processes import (
     GraphError,
     NodeProcess,
     graph_environment,
-    write_parameters_file,
     start_node,
     stop_all,
+    write_parameters_file,
 )
 from experiment_runner.recorder import CONFIGURATION_TOPIC, Recorder
 from platform_sim import contract
-from servo_controller.messages import trajectory_message
+from servo_controller.messages import trajectory_cdr
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=lease.domain_id)
         processes: list[NodeProcess] = []
+        node = executor = None
         writer = BagWriter(bag_dir, compression=options.compression,
                            custom_data={"configuration": configuration_json(experiment)})
         try:
@@ -131,7 +132,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
             node.create_publisher(JointTrajectory, contract.TRAJECTORY_TOPIC, latched).publish(
-                trajectory_message(experiment.reference()))
+                trajectory_cdr(experiment.reference()))
             node.create_publisher(String, CONFIGURATION_TOPIC, latched).publish(
                 String(data=configuration_json(experiment)))
 
@@ -186,6 +187,13 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
             peak_rss_mb["experiment_runner"] = _own_peak_rss_mb()
             stop_all(processes)
+            # Destroy the runner's entities now, not when the collector gets to them: its
+            # latched reference, configuration and acks would reach the next run leasing
+            # this domain.
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
             rclpy.try_shutdown(context=context)
     if reason:
         raise GraphError(f"{experiment.name}: {reason} (bag closed with {done} steps: "

@@ -5,12 +5,12 @@ index (``AMENT_PREFIX_PATH``), then ``lib/<package>/<executable>``. Each process
 process group and is stopped by its PID: SIGINT to the group, then SIGKILL after a grace period.
 Domains are leased with a lock file, so concurrent runs and tests on one machine never share one.
 """
+import ctypes
 import fcntl
 import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +19,8 @@ import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
 DOMAIN_RANGE = range(1, 101)  # 0 is the default domain of everyone else on the machine
-_LOCK_DIR = Path(tempfile.gettempdir()) / "servo_emulator_domains"
+# A fixed place, not $TMPDIR: every process on the machine must see the same leases.
+_LOCK_DIR = Path("/tmp/servo_emulator_domains")
 
 
 class GraphError(RuntimeError):
@@ -148,6 +149,14 @@ class NodeProcess:
         return self.popen.returncode
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _end_with_parent() -> None:
+    """In the child before exec: SIGINT when the runner dies, even by SIGKILL (no orphans)."""
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+
+
 def _signal_group(pid: int, sig: int) -> None:
     try:
         os.killpg(pid, sig)
@@ -167,7 +176,8 @@ def start_node(name: str, package: str, executable: str, env: dict[str, str], lo
     log_path = log_dir / f"{name}.log"
     log = open(log_path, "wb")
     popen = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
+                             stdin=subprocess.DEVNULL, start_new_session=True,
+                             preexec_fn=_end_with_parent)
     return NodeProcess(name, popen, log_path, log)
 
 

@@ -93,7 +93,9 @@ class Recorder:
         latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
         event_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.ack_pub = node.create_publisher(UInt64, contract.RECORDER_ACK_TOPIC, data_qos)
+        # Latched: an acknowledgement sent before the plant's subscription matched still
+        # arrives, so the handshake cannot deadlock on a lost first ack.
+        self.ack_pub = node.create_publisher(UInt64, contract.RECORDER_ACK_TOPIC, latched_qos)
         for topic, msg_type in DATA_TOPICS.items():
             channel = writer.add_topic(topic, type_name(msg_type), "reliable")
             node.create_subscription(msg_type, topic, self._data_callback(topic, channel),

@@ -37,7 +37,7 @@ from experiment_runner.processes import (
     write_parameters_file,
 )
 from platform_sim import contract, messages
-from servo_controller.messages import trajectory_message
+from servo_controller.messages import trajectory_cdr
 from servo_controller.reference import SampledTrajectory
 from servo_controller.registry import CONTROLLERS
 
@@ -104,7 +104,7 @@ class GraphHarness:
 
     def publish_trajectory(self, trajectory: SampledTrajectory) -> None:
         pub = self.publisher(contract.TRAJECTORY_TOPIC, JointTrajectory, LATCHED_QOS)
-        pub.publish(trajectory_message(trajectory))
+        pub.publish(trajectory_cdr(trajectory))
         self._keep.append(pub)
 
     def act_as_controller(self, policy: Callable[[contract.PlatformMeasurement], np.ndarray]):

@@ -38,6 +38,10 @@ class LoopConfig:
         "flow control: at most this many steps ahead of what the recorder acknowledged on "
         "/experiment/recorder_ack; 0 = no recorder, do not wait", "", 0, 100000,
         read_only=True))
+    saturation_alarm_s: float = field(default=2.0, metadata=spec(
+        "servo alarm: a motor held at its force limit this long (simulated time) disables the "
+        "drives; 0 = off. A limit cycle that only touches the limit is a result, not an alarm",
+        "s", 0.0, 3600.0))
     max_steps: int = field(default=0, metadata=spec(
         "steps to run, then stop stepping and report 'finished'; 0 = unbounded", "", 0,
         2**40, read_only=True))

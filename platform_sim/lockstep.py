@@ -29,10 +29,12 @@ class LockstepProtocol:
 
     @property
     def in_handshake(self) -> bool:
-        """True while step 0 must still be re-sent."""
-        if self.window_steps:
-            return self.acked_steps < 1
-        return self.step == 0
+        """True while step 0 must still be re-sent: until the plant has its command (the
+        recorder may have got it first: discovery is not symmetric) and, with a recorder,
+        until the recorder holds step 0 complete."""
+        if self.step == 0:
+            return True
+        return bool(self.window_steps) and self.acked_steps < 1
 
     @property
     def awaiting_command(self) -> bool:

@@ -1,4 +1,4 @@
-"""The shutdown idiom of every node of the graph, in one place (Jazzy has no ``with rclpy.init()``).
+"""The shutdown idiom of every node of the graph, in one place (Jazzy has no ``with init()``).
 
 SIGINT ends the node cleanly and quickly (``ros2 run`` and ``ros2 launch`` stop nodes that way);
 a callback racing the shutdown may raise RCLError('context is not valid'), which is part of

@@ -39,9 +39,11 @@ def validate_fields(obj: Any) -> None:
             if not math.isfinite(v):
                 raise ValueError(f"{f.name}: must be finite, got {v}")
             if s["low"] is not None and v < s["low"]:
-                raise ValueError(f"{f.name}: {v} is below the minimum {s['low']} {s['unit']}".rstrip())
+                raise ValueError(
+                    f"{f.name}: {v} is below the minimum {s['low']} {s['unit']}".rstrip())
             if s["high"] is not None and v > s["high"]:
-                raise ValueError(f"{f.name}: {v} is above the maximum {s['high']} {s['unit']}".rstrip())
+                raise ValueError(
+                    f"{f.name}: {v} is above the maximum {s['high']} {s['unit']}".rstrip())
 
 
 

@@ -10,7 +10,7 @@ import time
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
@@ -43,6 +43,7 @@ class PlantNode(Node):
         self._waiting_since = time.monotonic()
         self._last_handshake = 0.0
         self._loop_started = self._loop_wall_s = 0.0  # wall time of steps 1..last, for users
+        self._saturated_steps = np.zeros(2, dtype=int)
 
         depth = max(10, loop.recorder_window_steps + 10)
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
@@ -52,7 +53,9 @@ class PlantNode(Node):
                                               contract.DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(JointState, contract.COMMAND_TOPIC, self._on_command, qos,
                                  raw=True)
-        self.create_subscription(UInt64, contract.RECORDER_ACK_TOPIC, self._on_ack, qos)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(UInt64, contract.RECORDER_ACK_TOPIC, self._on_ack, latched)
         self.create_service(SetBool, "/platform/servo_on", self._on_servo_on)
         self.create_service(Trigger, "/platform/emergency_stop", self._on_emergency_stop)
         self.create_service(Trigger, "/platform/reset_alarm", self._on_reset_alarm)
@@ -109,19 +112,32 @@ class PlantNode(Node):
         except PlantFault as exc:
             self._raise_alarm(f"plant fault at step {self.protocol.step}: {exc}")
             return
+        self._watch_saturation()
         self.protocol.advanced()
         self.protocol.counts["applied_commands"] += 1
         if self.protocol.step == 1:
             self._loop_started = time.monotonic()
         if self.protocol.finished:
             self._loop_wall_s = time.monotonic() - self._loop_started
+            per_step_us = self._loop_wall_s / max(self.protocol.step - 1, 1) * 1e6
             self.get_logger().info(f"finished {self.protocol.step} steps, "
-                                   f"{self._loop_wall_s / max(self.protocol.step - 1, 1) * 1e6:.0f}"
-                                   " us per step")
+                                   f"{per_step_us:.0f} us per step")
             self._publish_diagnostics()
             return
         self._state_msgs = self._messages_for(self.measurement)
         self._publish_if_allowed()
+
+    def _watch_saturation(self) -> None:
+        """The drives' overload alarm: a motor at its limit for saturation_alarm_s."""
+        limit_s = self.config.loop.saturation_alarm_s
+        limit_n = self.config.drive.force_limit_n
+        at_limit = np.abs(self.measurement.applied_force_n) >= 0.999 * limit_n
+        self._saturated_steps = np.where(at_limit, self._saturated_steps + 1, 0)
+        held_s = float(self._saturated_steps.max()) * self.config.loop.period_s
+        if limit_s and held_s >= limit_s:
+            motor = int(np.argmax(self._saturated_steps)) + 1
+            self._raise_alarm(f"force saturation: motor {motor} at its "
+                              f"{self.config.drive.force_limit_n:g} N limit for {held_s:g} s")
 
     def _on_ack(self, msg: UInt64) -> None:
         self.protocol.acknowledge(msg.data)
@@ -130,7 +146,8 @@ class PlantNode(Node):
     def _on_tick(self) -> None:
         now = time.monotonic()
         if self.protocol.in_handshake:
-            if not self.alarm and now - self._last_handshake >= self.config.loop.handshake_interval_s:
+            due = now - self._last_handshake >= self.config.loop.handshake_interval_s
+            if due and not self.alarm:
                 self._last_handshake = now
                 clock_msg, state_msg = self._step0_msgs
                 self.clock_pub.publish(clock_msg)
@@ -163,6 +180,7 @@ class PlantNode(Node):
     def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
         cleared, self.alarm = self.alarm, ""
         self.servo_enabled = True
+        self._saturated_steps[:] = 0
         self._waiting_since = time.monotonic()
         response.success = True
         response.message = f"cleared: {cleared}" if cleared else "no alarm"

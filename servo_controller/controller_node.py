@@ -10,17 +10,19 @@ never publishes a non-finite force.
 import time
 from collections import Counter
 
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from platform_sim import contract, messages
 from platform_sim.ros_parameters import ParameterSet
-from servo_controller.messages import trajectory_from_message
+from servo_controller.messages import trajectory_from_cdr
 from servo_controller.registry import CONTROLLERS, ControllerSpec
 
 
@@ -41,6 +43,10 @@ class ControllerNode(Node):
             description="wall-clock time without a state before the state is reported stale "
                         "[s]", floating_point_range=[FloatingPointRange(from_value=0.01,
                                                                         to_value=3600.0)]))
+        self.declare_parameter("following_error_limit_m", 0.02, ParameterDescriptor(
+            description="servo alarm (FANUC excess error): travel error beyond this stops the "
+                        "motion (zero force) until ~/reset_alarm; 0 = off [m]",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
         self.params = ParameterSet(self, spec.params_cls)
         self.law = spec.build(self.params.value, self.get_parameter("period_s").value)
         self._pending_params = None
@@ -52,6 +58,8 @@ class ControllerNode(Node):
         self._last_command: bytes | None = None
         self._last_state_wall = None
         self._stale = False
+        self._last_stale_check = time.monotonic()
+        self.alarm = ""  # latched: zero force until reset
 
         control = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -62,7 +70,8 @@ class ControllerNode(Node):
         self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state, control,
                                  raw=True)
         self.create_subscription(JointTrajectory, contract.TRAJECTORY_TOPIC,
-                                 self._on_trajectory, latched)
+                                 self._on_trajectory, latched, raw=True)
+        self.create_service(Trigger, "~/reset_alarm", self._on_reset_alarm)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self._check_stale, clock=wall)
         self.create_timer(1.0, self._publish_diagnostics, clock=wall)
@@ -75,14 +84,15 @@ class ControllerNode(Node):
             self._pending_params = value  # applied before the next control period
         return result
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
+    def _on_trajectory(self, cdr: bytes) -> None:
         try:
-            self.trajectory = trajectory_from_message(msg)
+            self.trajectory = trajectory_from_cdr(cdr)
         except messages.BadMessage as exc:
             self._reject("bad_trajectory", str(exc))
             return
         self.get_logger().info(
-            f"reference: {len(msg.points)} points, {self.trajectory.duration_ns / 1e9:g} s")
+            f"reference: {len(self.trajectory.time_ns)} points, "
+            f"{self.trajectory.duration_ns / 1e9:g} s")
 
     def _reject(self, reason: str, detail: str) -> None:
         self.counts[reason] += 1
@@ -115,30 +125,60 @@ class ControllerNode(Node):
         if self._pending_params is not None:
             self.law.set_parameters(self._pending_params)
             self._pending_params = None
+        reference = self.trajectory.sample(stamp_ns)
         try:
-            forces = self.law.compute(measurement, self.trajectory.sample(stamp_ns))
+            forces = self.law.compute(measurement, reference)
             command = messages.encode_command(stamp_ns, forces)
         except ValueError as exc:
             self._reject("non_finite_output", str(exc))
             return
+        self._check_alarms(measurement, reference)
+        if self.alarm:
+            command = messages.encode_command(stamp_ns, np.zeros(2))
         self.command_pub.publish(command)
         self._last_stamp_ns, self._last_command = stamp_ns, command
         self.counts["commands"] += 1
 
+    def _check_alarms(self, measurement, reference) -> None:
+        if self.alarm:
+            return
+        limit = self.get_parameter("following_error_limit_m").value
+        error = float(reference.position[0] - measurement.position[contract.Y])
+        law_alarms = sorted(getattr(self.law, "alarms", ()))
+        if limit and abs(error) > limit:
+            self.alarm = (f"excess following error: {error * 1e3:.3f} mm beyond "
+                          f"{limit * 1e3:g} mm at t = {measurement.time_ns / 1e9:.3f} s")
+        elif law_alarms:
+            self.alarm = f"{', '.join(law_alarms)} at t = {measurement.time_ns / 1e9:.3f} s"
+        if self.alarm:
+            self.get_logger().error(f"servo alarm, motion stopped: {self.alarm}")
+            self._publish_diagnostics()
+
+    def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
+        cleared, self.alarm = self.alarm, ""
+        response.success = True
+        response.message = f"cleared: {cleared}" if cleared else "no alarm"
+        self._publish_diagnostics()
+        return response
+
     def _check_stale(self) -> None:
+        now = time.monotonic()
+        blocked = now - self._last_stale_check > 0.5  # this node was busy: states may be queued
+        self._last_stale_check = now
         timeout = self.get_parameter("stale_state_timeout_s").value
-        if (self._last_state_wall is not None and not self._stale
+        if blocked or self._last_state_wall is None:
+            return
+        if (not self._stale
                 and time.monotonic() - self._last_state_wall > timeout):
             self._stale = True
             self.get_logger().error(f"stale state: none for {timeout:g} s; publishing nothing")
             self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        alarms = sorted(getattr(self.law, "alarms", ()))
         if self._stale:
             level, text = "ERROR", "stale state: the plant stopped publishing"
-        elif alarms:
-            level, text = "ERROR", "alarm: " + ", ".join(alarms)
+        elif self.alarm:
+            level, text = "ERROR", f"servo alarm: {self.alarm}"
         elif self.trajectory is None:
             level, text = "WARN", "waiting for the reference trajectory"
         elif self.last_reason:

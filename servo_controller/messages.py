@@ -1,30 +1,15 @@
 """Reference trajectories as trajectory_msgs/JointTrajectory, both ways (the only such place)."""
+import struct
+
 import numpy as np
-from builtin_interfaces.msg import Duration
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from rclpy.serialization import deserialize_message
+from trajectory_msgs.msg import JointTrajectory
 
 from platform_sim import contract
-from platform_sim.messages import BadMessage, to_ns, to_stamp
+from platform_sim.messages import BadMessage, to_ns
 from servo_controller.reference import SampledTrajectory
 
 _NS = 1_000_000_000
-
-
-def trajectory_message(trajectory: SampledTrajectory, start_ns: int = 0) -> JointTrajectory:
-    msg = JointTrajectory()
-    msg.header.stamp = to_stamp(start_ns)
-    msg.header.frame_id = contract.STATE_FRAME
-    msg.joint_names = list(contract.REFERENCE_JOINTS)
-    points = []
-    for t, p, v, a in zip(trajectory.time_ns.tolist(), trajectory.position.tolist(),
-                          trajectory.velocity.tolist(), trajectory.acceleration.tolist(),
-                          strict=True):
-        offset = t - start_ns
-        points.append(JointTrajectoryPoint(
-            positions=p, velocities=v, accelerations=a,
-            time_from_start=Duration(sec=offset // _NS, nanosec=offset % _NS)))
-    msg.points = points
-    return msg
 
 
 def trajectory_from_message(msg: JointTrajectory) -> SampledTrajectory:
@@ -49,3 +34,96 @@ def trajectory_from_message(msg: JointTrajectory) -> SampledTrajectory:
             acceleration=np.array([p.accelerations for p in msg.points], dtype=float))
     except ValueError as exc:
         raise BadMessage(f"trajectory rejected: {exc}") from None
+
+
+# -- the same message as CDR bytes, for long references ------------------------------------
+# A 60 s reference at 1 ms has 60 001 points: rclpy needs about 5 s to build, convert and
+# parse it as Python objects, which would block a node's executor; here it is array copies.
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"
+
+
+def _point_dtype(body_offset: int, joints: int) -> tuple[np.dtype, int]:
+    """Layout of one JointTrajectoryPoint (positions, velocities, accelerations filled with
+    ``joints`` values, effort empty) starting at ``body_offset``: CDR aligns each double array
+    to 8 and each count to 4, counted from the start of the body."""
+    names, formats, offsets = [], [], []
+    o = body_offset
+    for field in ("positions", "velocities", "accelerations"):
+        names.append(f"{field}_count"), formats.append("<u4"), offsets.append(o - body_offset)
+        o += 4
+        o += -o % 8
+        names.append(field), formats.append(("<f8", (joints,))), offsets.append(o - body_offset)
+        o += 8 * joints
+    names += ["effort_count", "sec", "nanosec"]
+    formats += ["<u4", "<i4", "<u4"]
+    offsets += [o - body_offset, o + 4 - body_offset, o + 8 - body_offset]
+    size = o + 12 - body_offset
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets,
+                     "itemsize": size}), size
+
+
+def _head(start_ns: int) -> bytes:
+    body = bytearray(struct.pack("<iI", start_ns // _NS, start_ns % _NS))
+    frame = contract.STATE_FRAME.encode() + b"\0"
+    body += struct.pack("<I", len(frame)) + frame
+    body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(contract.REFERENCE_JOINTS))
+    for name in contract.REFERENCE_JOINTS:
+        data = name.encode() + b"\0"
+        body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(data)) + data
+    return bytes(body + b"\0" * (-len(body) % 4))
+
+
+def trajectory_cdr(trajectory: SampledTrajectory, start_ns: int = 0) -> bytes:
+    """The reference as the CDR bytes of a JointTrajectory (every point a sample)."""
+    head = _head(start_ns) + struct.pack("<I", len(trajectory.time_ns))
+    joints = len(contract.REFERENCE_JOINTS)
+    first, first_size = _point_dtype(len(head), joints)
+    rest, _ = _point_dtype(len(head) + first_size, joints)
+    out = [np.zeros(1, first), np.zeros(len(trajectory.time_ns) - 1, rest)]
+    offset_ns = trajectory.time_ns - start_ns
+    for array, index in ((out[0], slice(0, 1)), (out[1], slice(1, None))):
+        for field, values in (("positions", trajectory.position),
+                              ("velocities", trajectory.velocity),
+                              ("accelerations", trajectory.acceleration)):
+            array[f"{field}_count"] = joints
+            array[field] = values[index]
+        array["sec"] = offset_ns[index] // _NS
+        array["nanosec"] = offset_ns[index] % _NS
+    return _ENCAPSULATION + head + out[0].tobytes() + out[1].tobytes()
+
+
+def trajectory_from_cdr(cdr: bytes) -> SampledTrajectory:
+    """The reference in a JointTrajectory's CDR bytes; BadMessage if it is unusable.
+
+    Fast path for the layout ``trajectory_cdr`` writes (every point with one value per
+    reference joint, no effort); anything else goes through rclpy, with its error messages.
+    """
+    sec, nanosec = struct.unpack_from("<iI", cdr, 4)
+    head = _head(sec * _NS + nanosec)
+    body = cdr[4:]
+    count = struct.unpack_from("<I", body, len(head))[0] if len(body) >= len(head) + 4 else 0
+    joints = len(contract.REFERENCE_JOINTS)
+    if count and cdr[:4] == _ENCAPSULATION and body.startswith(head):
+        first, first_size = _point_dtype(len(head) + 4, joints)
+        rest, _ = _point_dtype(len(head) + 4 + first_size, joints)
+        if len(body) == len(head) + 4 + first_size + (count - 1) * rest.itemsize:
+            points = [np.frombuffer(body, first, 1, len(head) + 4),
+                      np.frombuffer(body, rest, count - 1, len(head) + 4 + first_size)]
+            if all(np.all(p[f"{f}_count"] == joints) and np.all(p["effort_count"] == 0)
+                   for p in points for f in ("positions", "velocities", "accelerations")):
+                def column(name):
+                    return np.concatenate([p[name] for p in points])
+                try:
+                    return SampledTrajectory(
+                        time_ns=(sec * _NS + nanosec
+                                 + column("sec").astype(np.int64) * _NS + column("nanosec")),
+                        position=column("positions"), velocity=column("velocities"),
+                        acceleration=column("accelerations"))
+                except ValueError as exc:
+                    raise BadMessage(f"trajectory rejected: {exc}") from None
+    try:
+        msg = deserialize_message(cdr, JointTrajectory)
+    except Exception as exc:  # noqa: BLE001 - any failure means: not a JointTrajectory
+        raise BadMessage(f"not a valid JointTrajectory ({exc})") from None
+    return trajectory_from_message(msg)

@@ -1,7 +1,7 @@
 """The documented test harness drives real nodes; start order never matters in lockstep."""
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 from experiment_runner.trajectories import TrajectorySpec, sample

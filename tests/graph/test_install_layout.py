@@ -9,7 +9,7 @@ from ament_index_python.packages import get_package_prefix, get_package_share_di
 from experiment_runner.processes import graph_environment
 
 EXECUTABLES = {"platform_sim": ["plant"], "servo_controller": ["smc", "pdf"],
-               "experiment_runner": ["runner"]}
+               "experiment_runner": ["runner", "analyse", "player"]}
 
 
 @pytest.mark.parametrize("package", sorted(EXECUTABLES))
@@ -20,26 +20,32 @@ def test_package_is_in_the_ament_index_with_its_manifest(package):
     assert (marker / package).is_file()
 
 
+def bad_invocation(package: str, executable: str, tmp_path: Path) -> tuple[list[str], str]:
+    """Arguments that must make the executable fail at once, and what its error must name."""
+    if package == "platform_sim":
+        return ["--ros-args", "-p", "loop.period_s:=-1.0"], "period_s"
+    if package == "servo_controller":
+        return ["--ros-args", "-p", "stale_state_timeout_s:=-1.0"], "stale_state_timeout_s"
+    if executable == "runner":
+        return ["--controller", "nonexistent"], "nonexistent"
+    return [str(tmp_path / "no_such_bag")], "no_such_bag"
+
+
 @pytest.mark.parametrize("package,executable",
                          [(p, e) for p, exes in sorted(EXECUTABLES.items()) for e in exes])
 def test_executable_resolves_like_ros2_run_and_starts(package, executable, tmp_path):
     path = Path(get_package_prefix(package)) / "lib" / package / executable
     assert path.is_file() and os.access(path, os.X_OK)
-    # A node with an invalid parameter must exit at once with one line naming it: proves the
+    # Invalid input must end it at once with one line naming the culprit: this proves the
     # wrapper starts the right module with the venv's Python, without a running graph.
     env = graph_environment(99)
     env["PYTHONPATH"] = "/nonexistent/python3.12/site-packages"  # a sourced ROS 2 must not leak
-    if package == "experiment_runner":
-        args = [str(path), "--controller", "nonexistent"]
-    else:
-        args = [str(path), "--ros-args", "-p", "stale_state_timeout_s:=-1.0"
-                if package == "servo_controller" else "loop.period_s:=-1.0"]
-    done = subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2, done.stderr
-    errors = [line for line in done.stderr.splitlines() if "invalid" in line]
+    args, culprit = bad_invocation(package, executable, tmp_path)
+    done = subprocess.run([str(path), *args], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode in (1, 2), done.stderr
+    errors = [line for line in done.stderr.splitlines() if culprit in line]
     assert len(errors) == 1 and "Traceback" not in done.stderr, done.stderr
-    assert ("nonexistent" in errors[0]) if package == "experiment_runner" else (
-        "period_s" in errors[0] or "stale_state_timeout_s" in errors[0]), errors[0]
 
 
 def test_launch_file_is_installed():

@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from experiment_runner.bag.reader import bag_files, load_run
+from experiment_runner.bag.reader import bag_files, iter_messages, load_run
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.inprocess import run_in_process
@@ -143,3 +143,23 @@ def test_runner_executable_records_a_bag_and_exits_zero(tmp_path):
     assert done.returncode == 0, done.stderr
     run = load_run(tmp_path / "bags" / "cli")
     assert run.position.shape[0] == 150
+
+
+def test_a_finished_run_leaves_nothing_behind_in_its_domain(tmp_path):
+    """A second run in the same process and the same domain sees only its own reference."""
+    from experiment_runner.processes import DomainLease
+    with DomainLease() as lease:
+        domain = lease.domain_id
+    options = RunOptions(show_progress=False, domain_id=domain)
+    runs = {}
+    for amplitude in (0.001, 0.002):
+        e = Experiment.from_dict({"name": f"step_{amplitude * 1e3:.0f}mm", "controller": "pdf",
+                                  "plant": {"fidelity": "analytical"},
+                                  "trajectory": {"profile": "step", "amplitude_m": amplitude,
+                                                 "settle_s": 0.1}})
+        runs[amplitude] = (e, run_experiment(e, tmp_path / f"bag_{amplitude}", options=options))
+    e, result = runs[0.002]
+    trajectories = [m for m in iter_messages(result.bag, [contract.TRAJECTORY_TOPIC])]
+    assert len(trajectories) == 1
+    assert np.array_equal(load_run(result.bag).command_force_n,
+                          run_in_process(e).command_force_n)

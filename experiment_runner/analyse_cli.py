@@ -1,0 +1,367 @@
+"""``analyse-bag`` (the metrics of one bag) and ``build-report`` (figures and report from bags).
+
+Examples::
+
+    analyse-bag results/bags/smc_k40_high_fidelity
+    analyse-bag results/bags/cyclic_smc --json --figure /tmp/cyclic.png
+    analyse-bag my_recording --settle-band-um 5 --vibration-window 0.6 1.0
+    analyse-bag long_recording --stream        # tracking, sync and force in bounded memory
+    build-report --results results             # re-analyse results/bags, rewrite the report
+
+Both read any rosbag2 MCAP bag of the graph's topics: recorded by ``run-paper-experiments``
+or ``experiment-runner``, or by ``ros2 bag record`` (compressed or not, split or not).
+"""
+import argparse
+import dataclasses
+import json
+import sys
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from experiment_runner import paper
+from experiment_runner.analysis import claims as paper_claims
+from experiment_runner.analysis import figures
+from experiment_runner.analysis.metrics import (
+    DEFAULT_VIBRATION_BAND_HZ,
+    RunArrays,
+    analyse_stream,
+    settling_time,
+    summarise_run,
+)
+from experiment_runner.analysis.report import KEY_METRICS, ReportFigure, write_report
+from experiment_runner.bag.reader import (
+    CONFIGURATION_TOPIC,
+    _RunAccumulator,  # the reader's message folding, reused for slices of a long bag
+    bag_info,
+    iter_messages,
+    load_run,
+)
+from platform_sim import contract
+from platform_sim.contract import Y
+
+# The paper's own figure for the SMC's sustained vibration (Sec. 6: "less than +-2e-6 m"):
+# the absolute band a grinding engineer would settle into, beside the 2 % band.
+DEFAULT_ABSOLUTE_BAND_M = 2e-6
+RUNS_FILE = "runs.json"  # what run-paper-experiments ran: settings, status and wall time per run
+STREAM_STEPS = 10000  # state samples per slice in --stream mode
+
+
+# ---------------------------------------------------------------- one run
+
+
+def _configured(record, *path: str) -> Any:
+    """A value of the experiment configuration the bag carries (None if it has none)."""
+    value: Any = record.configuration.get("experiment")
+    for key in path:
+        if not isinstance(value, Mapping):
+            return None
+        value = value.get(key)
+    return value
+
+
+def _motor_span_m(record) -> float | None:
+    """d1 + d2 from the bag's configuration: the scales' commanded difference needs it."""
+    plant = _configured(record, "plant") or {}
+    if "platform.d1_m" in plant and "platform.d2_m" in plant:
+        return float(plant["platform.d1_m"]) + float(plant["platform.d2_m"])
+    return None
+
+
+def summarise(record, baselines: Mapping[str, Any] | None = None, *,
+              settle_band_abs_m: float = DEFAULT_ABSOLUTE_BAND_M,
+              vibration_window_s=None, vibration_band_hz=DEFAULT_VIBRATION_BAND_HZ) -> dict:
+    """``summarise_run`` with the 2 % band, plus the settling time into an absolute band.
+
+    A cyclic move ends where it started, so it has no step response: its ``travel`` entry
+    (which ``summarise_run`` would scale by a step of floating-point noise) is None.
+    """
+    summary = summarise_run(record, baselines=baselines, motor_span_m=_motor_span_m(record),
+                            vibration_window_s=vibration_window_s,
+                            vibration_band_hz=vibration_band_hz)
+    if _configured(record, "trajectory", "profile") == "cyclic":
+        summary["travel"] = None
+    travel = summary["travel"]
+    absolute = None
+    if travel is not None:
+        run = RunArrays.from_record(record)
+        settling = settling_time(run.t_s, run.position[:, Y], travel["target_m"],
+                                 band_abs=settle_band_abs_m, start_s=travel["start_s"])
+        absolute = {"band_m": settle_band_abs_m, "settled": bool(np.isfinite(settling)),
+                    "settling_time_s": float(settling) if np.isfinite(settling) else None}
+    summary["settling_absolute_band"] = absolute
+    return summary
+
+
+def describe_absolute_settling(summary: Mapping) -> str | None:
+    entry = summary.get("settling_absolute_band")
+    if entry is None:
+        return None
+    band = paper_claims.format_quantity(entry["band_m"], "m")
+    if not entry["settled"]:
+        return f"not settled into ±{band} in the record"
+    return f"{paper_claims.format_quantity(entry['settling_time_s'], 's')} into ±{band}"
+
+
+def _key_metric_lines(summary: Mapping) -> list[str]:
+    lines = []
+    for label, path, unit in KEY_METRICS:
+        value: Any = summary
+        for key in path:
+            value = value.get(key) if isinstance(value, Mapping) else None
+        if value is not None:
+            text = (f"{100 * value:.3g} %" if unit == "%"
+                    else paper_claims.format_quantity(value, unit))
+            lines.append(f"  {label}: {text}")
+    absolute = describe_absolute_settling(summary)
+    if absolute:
+        lines.append(f"  settling, absolute band: {absolute}")
+    start, end = summary["vibration_window_s"]
+    band = summary["settings"]["vibration_band_hz"]
+    lines.append(f"  vibration window: {start:.3f}-{end:.3f} s "
+                 f"({summary['vibration_window_basis']}), band {band} Hz")
+    return lines
+
+
+# ---------------------------------------------------------------- streaming
+
+
+def iter_record_chunks(folder: Path, steps_per_chunk: int = STREAM_STEPS) -> Iterator[Any]:
+    """Consecutive slices of a run (state and command arrays), read in bounded memory.
+
+    Each slice has the RunRecord attributes that ``metrics.analyse_stream`` reads; it holds
+    about ``steps_per_chunk`` state samples and the commands that arrived with them.
+    """
+    topics = (contract.STATE_TOPIC, contract.COMMAND_TOPIC)
+
+    def fresh():
+        return _RunAccumulator()
+
+    def sliced(run):
+        return SimpleNamespace(state_time_ns=run.state_time.array(),
+                               position=run.position.array(),
+                               command_time_ns=run.command_time.array(),
+                               command_force_n=run.command_force.array())
+
+    run, states = fresh(), 0
+    for topic, log_time_ns, message in iter_messages(folder, topics):
+        run.handlers[topic](message, log_time_ns)
+        states += topic == contract.STATE_TOPIC
+        if states == steps_per_chunk:
+            yield sliced(run)
+            run, states = fresh(), 0
+    if states:
+        yield sliced(run)
+
+
+def stream_summary(folder: Path, steps_per_chunk: int = STREAM_STEPS) -> dict:
+    """Tracking, scale sync and force statistics of a bag of any length (analyse_stream)."""
+    latched = _RunAccumulator()  # the (small) reference and configuration
+    for topic, log_time_ns, message in iter_messages(
+            folder, [contract.TRAJECTORY_TOPIC, CONFIGURATION_TOPIC]):
+        latched.handlers[topic](message, log_time_ns)
+    span = _motor_span_m(SimpleNamespace(configuration=latched.configuration or {}))
+    return analyse_stream(iter_record_chunks(folder, steps_per_chunk), latched.reference(),
+                          motor_span_m=span)
+
+
+# ---------------------------------------------------------------- the paper's report
+
+
+def foreign_messages(bag: Path) -> str:
+    """Why a bag of this project holds more than its own run ("" if it does not): each run
+    publishes its reference and configuration once, so more means another graph's latched
+    messages reached this one."""
+    topics = bag_info(bag)["topics"]
+    counts = {topic: topics.get(topic, {}).get("message_count", 0)
+              for topic in (CONFIGURATION_TOPIC, contract.TRAJECTORY_TOPIC)}
+    if all(count <= 1 for count in counts.values()):
+        return ""
+    return ("the bag holds " + ", ".join(f"{count} {topic} messages"
+                                         for topic, count in counts.items())
+            + ": another graph's latched messages reached this run")
+
+
+@dataclass(frozen=True)
+class ReportOutcome:
+    report: Path
+    metrics: Path
+    verdicts: list
+    failed: dict[str, str]  # experiment -> reason
+
+
+def _run_info(recipe: paper.Recipe | None, status: Mapping, bag: Path, summary) -> dict:
+    info: dict[str, Any] = {"bag": bag}
+    if recipe is not None:
+        experiment = recipe.experiment
+        plant = experiment.plant
+        info["reproduces"] = recipe.purpose
+        info["controller"] = (f"{experiment.controller} "
+                              f"{json.dumps(experiment.controller_parameters, sort_keys=True)}")
+        info["plant"] = (f"{plant.fidelity}, payload {plant.platform.payload_mass_kg:g} kg, "
+                         f"computation delay {plant.drive.computation_delay_s * 1e3:g} ms, "
+                         f"period {plant.loop.period_s * 1e3:g} ms")
+        info["trajectory"] = paper.describe_trajectory(experiment.trajectory)
+    for key, label in (("status", "status"), ("steps", "steps"), ("wall_s", "wall time (s)")):
+        if key in status:
+            info[label] = status[key]
+    absolute = describe_absolute_settling(summary) if summary else None
+    if absolute:
+        info["settling, absolute band"] = absolute
+    return info
+
+
+def _draw_figures(figure_dir: Path, recipes: Mapping[str, paper.Recipe], records: Mapping
+                  ) -> list[ReportFigure]:
+    drawn = []
+    for spec in paper.paper_figures():
+        present = [name for name in spec.experiments if name in records]
+        if not present:
+            continue
+        runs = [(recipes[name].label if name in recipes else name, records[name])
+                for name in present]
+        missing = [name for name in spec.experiments if name not in records]
+        caption = spec.caption + (f" (not run: {', '.join(missing)})" if missing else "")
+        path = spec.plot(runs, figure_dir / spec.file_name, **spec.options)
+        drawn.append(ReportFigure(path, caption, tuple(present)))
+    return drawn
+
+
+def _setup_section(settings: paper.PaperSettings, statuses: Mapping[str, Mapping],
+                   budget: float) -> list[str]:
+    completed = [s for s in statuses.values() if s.get("status") == "completed"]
+    lines = ["## How the experiments were run", "",
+             paper.__doc__.split("\n\n", 1)[1].strip(), "",
+             f"Budget factor {budget:g}. Settings (SI units):", ""]
+    lines += [f"- {name}: {value}" for name, value in dataclasses.asdict(settings).items()]
+    if completed:
+        lines += ["", f"{len(completed)} graph runs, {sum(s['steps'] for s in completed)} "
+                      f"steps, {sum(s['wall_s'] for s in completed):.0f} s of wall time."]
+    return lines + [""]
+
+
+def build_report(results_dir: Path) -> ReportOutcome:
+    """Analyse every bag in results_dir/bags, draw the figures, write report.md and
+    metrics.json. Uses results_dir/runs.json (written by run-paper-experiments) for the
+    settings and the status of each run; bags without a recipe are reported under their name."""
+    results_dir = Path(results_dir)
+    runs_file = results_dir / RUNS_FILE
+    ran = json.loads(runs_file.read_text()) if runs_file.is_file() else {}
+    settings = paper.PaperSettings(**{key: value for key, value in
+                                      ran.get("settings", {}).items()})
+    statuses: dict[str, dict] = ran.get("runs", {})
+    recipes = {recipe.name: recipe for recipe in paper.paper_recipes(settings)}
+    bags = results_dir / "bags"
+    names = [name for name in statuses if (bags / name).is_dir()] + sorted(
+        path.name for path in bags.glob("*") if path.is_dir() and path.name not in statuses)
+    failed = {name: status["status"] for name, status in statuses.items()
+              if status.get("status") != "completed"}
+    for name in names:
+        if name not in failed and (problem := foreign_messages(bags / name)):
+            failed[name] = statuses.setdefault(name, {})["status"] = f"REJECTED: {problem}"
+    records = {name: load_run(bags / name) for name in names if name not in failed}
+    measured: dict[str, Any] = {}
+    for name, record in records.items():
+        wanted = recipes[name].baselines if name in recipes else ()
+        measured[name] = summarise(record, {b: records[b] for b in wanted if b in records})
+    chosen_smc = recipes["smc_k40_high_fidelity"].experiment.controller_config()
+    measured["reduction"] = paper.smc_reduction(chosen_smc)
+    figure_list = _draw_figures(results_dir / "figures", recipes, records)
+    runs_info = {name: _run_info(recipes.get(name), statuses.get(name, {}), bags / name,
+                                 measured.get(name)) for name in names}
+    for name in statuses:  # a run that failed before its bag existed is still listed
+        runs_info.setdefault(name, {"bag": None, "status": statuses[name].get("status")})
+    claims = paper_claims.paper_claims(paper.CLAIM_EXPERIMENTS)
+    report, metrics = write_report(results_dir, measured, claims, figure_list, runs_info,
+                                   explanations=paper.claim_explanations(settings))
+    with report.open("a", encoding="utf-8") as stream:
+        stream.write("\n" + "\n".join(_setup_section(settings, statuses,
+                                                     ran.get("budget", 1.0))))
+    return ReportOutcome(report, metrics, paper_claims.evaluate_claims(claims, measured),
+                         failed)
+
+
+def claims_summary(verdicts) -> str:
+    """The claims table in short, for the terminal."""
+    words = {True: "holds", False: "DOES NOT HOLD", None: "undecided"}
+    return "\n".join(f"  {claim.id}: {words[verdict.holds]} ({verdict.measured})"
+                     for claim, verdict in verdicts)
+
+
+# ---------------------------------------------------------------- command lines
+
+
+def _analyse_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="analyse-bag", description="The metrics of one bag.",
+                                epilog=__doc__.split("\n\n")[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", type=Path, help="a rosbag2 folder (metadata.yaml and .mcap files)")
+    p.add_argument("--json", action="store_true", help="print every metric as JSON")
+    p.add_argument("--figure", type=Path, help="also draw the run's travel into this PNG")
+    p.add_argument("--baseline", type=Path, action="append", default=[],
+                   help="another bag: report the difference from it (repeatable)")
+    p.add_argument("--settle-band-um", type=float, default=DEFAULT_ABSOLUTE_BAND_M * 1e6,
+                   help="absolute settling band in µm, beside the 2 %% band (default %(default)g)")
+    p.add_argument("--vibration-window", type=float, nargs=2, metavar=("T0", "T1"),
+                   help="steady-state window in s (default: from settling to the end)")
+    p.add_argument("--vibration-band", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                   help="vibration band in Hz; 0 opens a side (default: above 20 Hz)")
+    p.add_argument("--stream", action="store_true",
+                   help="only tracking, sync and force statistics, in bounded memory")
+    return p
+
+
+def analyse_main(argv: list[str] | None = None) -> int:
+    args = _analyse_parser().parse_args(argv)
+    try:
+        if args.stream:
+            print(json.dumps(stream_summary(args.bag), indent=2))
+            return 0
+        record = load_run(args.bag)
+        if len(record.state_time_ns) < 2:
+            raise ValueError(f"{args.bag}: fewer than two {contract.STATE_TOPIC} messages")
+        band = None if args.vibration_band is None else tuple(
+            edge or None for edge in args.vibration_band)
+        summary = summarise(record, {path.name: load_run(path) for path in args.baseline},
+                            settle_band_abs_m=args.settle_band_um * 1e-6,
+                            vibration_window_s=args.vibration_window,
+                            vibration_band_hz=band if band is not None
+                            else DEFAULT_VIBRATION_BAND_HZ)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"analyse-bag: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(summary, indent=2, default=float))
+    else:
+        print(f"{args.bag}: {summary['state_samples']} states over "
+              f"{summary['duration_s']:.3f} s")
+        print("\n".join(_key_metric_lines(summary)))
+    if args.figure:
+        plot = (figures.plot_cyclic_comparison
+                if _configured(record, "trajectory", "profile") == "cyclic"
+                else figures.plot_step_responses)
+        print(f"figure: {plot([(args.bag.name, record)], args.figure)}")
+    return 0
+
+
+def build_report_main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="build-report",
+                                description="Figures, report.md and metrics.json from the "
+                                            "bags in <results>/bags, without running anything.")
+    p.add_argument("--results", type=Path, default=Path("results"))
+    args = p.parse_args(argv)
+    if not (args.results / "bags").is_dir():
+        print(f"build-report: no bags in {args.results / 'bags'}", file=sys.stderr)
+        return 1
+    outcome = build_report(args.results)
+    print(claims_summary(outcome.verdicts))
+    print(f"report: {outcome.report}\nmetrics: {outcome.metrics}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(analyse_main())

@@ -1,0 +1,78 @@
+"""A node that dies or hangs: the others notice, the runner finalises the bag and exits
+non-zero within 5 s of the detection with a one-line reason; no process is left behind."""
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from faults_support import (
+    no_processes_left,
+    node_pid,
+    recorded_steps,
+    start_runner,
+    wait_until,
+)
+
+from experiment_runner.bag.reader import bag_info, load_run
+
+pytestmark = pytest.mark.graph
+
+LONG_RUN = ("plant.fidelity=analytical", "trajectory.duration_s=60",
+            "plant.loop.command_timeout_s=1.0")
+
+
+def finish(runner, timeout_s: float = 20.0) -> tuple[int, str]:
+    _, err = runner.communicate(timeout=timeout_s)
+    lines = [line for line in err.splitlines() if line.startswith("experiment-runner:")]
+    assert len(lines) == 1, err
+    return runner.returncode, lines[0]
+
+
+def assert_bag_complete_up_to_the_fault(out, name="fault"):
+    info = bag_info(out / "bags" / name)
+    assert info["complete"]
+    run = load_run(out / "bags" / name)
+    steps = run.state_time_ns // 1_000_000
+    assert np.array_equal(steps, np.arange(steps.size)) and steps.size > 100
+    return run
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_killed_controller_ends_the_run(tmp_path, sig):
+    runner = start_runner(tmp_path, *LONG_RUN)
+    wait_until(lambda: recorded_steps(tmp_path) >= 1000, 60, "1000 recorded steps", runner)
+    os.kill(node_pid(tmp_path, "controller.yaml"), sig)
+    killed = time.monotonic()
+    code, reason = finish(runner)
+    assert time.monotonic() - killed < 5.0 + 1.0  # detection is immediate here (exit code)
+    assert code == 1 and "controller exited" in reason
+    assert_bag_complete_up_to_the_fault(tmp_path)
+    wait_until(lambda: no_processes_left(tmp_path), 10, "no process left")
+
+
+def test_hung_controller_trips_the_plant_watchdog(tmp_path):
+    runner = start_runner(tmp_path, *LONG_RUN)
+    wait_until(lambda: recorded_steps(tmp_path) >= 1000, 60, "1000 recorded steps", runner)
+    controller = node_pid(tmp_path, "controller.yaml")
+    os.kill(controller, signal.SIGSTOP)  # alive but silent: only a watchdog can tell
+    try:
+        code, reason = finish(runner, 30)
+    finally:
+        if os.path.exists(f"/proc/{controller}"):
+            os.kill(controller, signal.SIGCONT)
+    assert code == 1 and "watchdog: no command for step" in reason
+    run = assert_bag_complete_up_to_the_fault(tmp_path)
+    errors = [d for d in run.diagnostics if d.level == 2 and "watchdog" in d.message]
+    assert errors and errors[0].name.startswith("platform_sim")  # the alarm is in the bag
+    wait_until(lambda: no_processes_left(tmp_path), 15, "no process left")
+
+
+def test_killed_plant_ends_the_run(tmp_path):
+    runner = start_runner(tmp_path, *LONG_RUN)
+    wait_until(lambda: recorded_steps(tmp_path) >= 1000, 60, "1000 recorded steps", runner)
+    os.kill(node_pid(tmp_path, "plant.yaml"), signal.SIGKILL)
+    code, reason = finish(runner)
+    assert code == 1 and "platform_sim exited" in reason
+    assert_bag_complete_up_to_the_fault(tmp_path)
+    wait_until(lambda: no_processes_left(tmp_path), 10, "no process left")
