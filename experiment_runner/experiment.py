@@ -19,7 +19,7 @@ from experiment_runner.trajectories import TrajectorySpec, sample
 from platform_sim.config import PlantConfig
 from platform_sim.parameter_spec import build_dataclass, flat_parameters
 from servo_controller.reference import SampledTrajectory
-from servo_controller.registry import CONTROLLERS, ControllerSpec
+from servo_controller.registry import CONTROLLERS, NODE_PARAMETERS, ControllerSpec
 
 
 @dataclass(frozen=True)
@@ -61,8 +61,9 @@ class Experiment:
 
     def controller_config(self):
         """The built-in controller's parameter dataclass (defaults filled in)."""
+        law = {k: v for k, v in self.controller_parameters.items() if k not in NODE_PARAMETERS}
         try:
-            return build_dataclass(self.spec.params_cls, self.controller_parameters)
+            return build_dataclass(self.spec.params_cls, law)
         except ValueError as exc:
             raise ValueError(f"controller_parameters.{exc}") from None
 
@@ -87,19 +88,24 @@ class Experiment:
         return flat_parameters(self.plant)
 
     def controller_ros_parameters(self) -> dict[str, Any]:
-        params = (dict(self.controller_parameters) if self.spec is None
-                  else flat_parameters(self.controller_config()))
-        return {**params, "period_s": self.period_s}
+        if self.spec is None:
+            return {**self.controller_parameters, "period_s": self.period_s}
+        node = {k: self.controller_parameters.get(k, v) for k, v in NODE_PARAMETERS.items()}
+        return {**flat_parameters(self.controller_config()), **node, "period_s": self.period_s}
 
     def to_dict(self) -> dict[str, Any]:
         """The complete configuration: with it, ``from_dict`` repeats the run."""
         return {"name": self.name, "controller": self.controller,
                 "plant": self.plant_parameters(),
-                "controller_parameters": (flat_parameters(self.controller_config())
-                                          if self.spec else dict(self.controller_parameters)),
+                "controller_parameters": self._complete_controller_parameters(),
                 "trajectory": dataclasses.asdict(self.trajectory),
                 "external_package": self.external_package,
                 "external_executable": self.external_executable}
+
+    def _complete_controller_parameters(self) -> dict[str, Any]:
+        if self.spec is None:
+            return dict(self.controller_parameters)
+        return {k: v for k, v in self.controller_ros_parameters().items() if k != "period_s"}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Experiment":

@@ -50,6 +50,10 @@ class LockstepProtocol:
             return False  # the recorder may have missed step 0: it must confirm it first
         return self.step < self.acked_steps + self.window_steps
 
+    def resend_current(self) -> None:
+        """Allow the current step's state out again (after an alarm swallowed its answer)."""
+        self.published_step = -1
+
     def mark_published(self) -> None:
         self.published_step = self.step
 

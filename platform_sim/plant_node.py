@@ -184,6 +184,7 @@ class PlantNode(Node):
         self._waiting_since = time.monotonic()
         response.success = True
         response.message = f"cleared: {cleared}" if cleared else "no alarm"
+        self.protocol.resend_current()  # its command may have come during the alarm
         self._publish_if_allowed()
         self._publish_diagnostics()
         return response

@@ -23,7 +23,7 @@ from trajectory_msgs.msg import JointTrajectory
 from platform_sim import contract, messages
 from platform_sim.ros_parameters import ParameterSet
 from servo_controller.messages import trajectory_from_cdr
-from servo_controller.registry import CONTROLLERS, ControllerSpec
+from servo_controller.registry import CONTROLLERS, NODE_PARAMETERS, ControllerSpec
 
 
 class ControllerNode(Node):
@@ -39,11 +39,13 @@ class ControllerNode(Node):
         self.declare_parameter("period_s", 1e-3, ParameterDescriptor(
             description="control period, the plant's [s]", read_only=True,
             floating_point_range=[FloatingPointRange(from_value=1e-5, to_value=0.1)]))
-        self.declare_parameter("stale_state_timeout_s", 2.0, ParameterDescriptor(
+        self.declare_parameter("stale_state_timeout_s", NODE_PARAMETERS["stale_state_timeout_s"],
+                               ParameterDescriptor(
             description="wall-clock time without a state before the state is reported stale "
                         "[s]", floating_point_range=[FloatingPointRange(from_value=0.01,
                                                                         to_value=3600.0)]))
-        self.declare_parameter("following_error_limit_m", 0.02, ParameterDescriptor(
+        self.declare_parameter("following_error_limit_m",
+                               NODE_PARAMETERS["following_error_limit_m"], ParameterDescriptor(
             description="servo alarm (FANUC excess error): travel error beyond this stops the "
                         "motion (zero force) until ~/reset_alarm; 0 = off [m]",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))

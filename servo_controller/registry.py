@@ -10,6 +10,10 @@ from typing import Any
 from servo_controller.laws.pdf import PdfParameters, PdfServo
 from servo_controller.laws.smc import SlidingModeController, SmcParameters
 
+# Parameters of every controller node around its law (servo_controller.controller_node), which
+# an experiment may set beside the law's own.
+NODE_PARAMETERS = {"following_error_limit_m": 0.02, "stale_state_timeout_s": 2.0}
+
 
 @dataclass(frozen=True)
 class ControllerSpec:

@@ -1,0 +1,118 @@
+"""Bad input on every topic a node subscribes to: rejected, counted and reported on
+/diagnostics, never integrated or passed on."""
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from experiment_runner.trajectories import TrajectorySpec, sample
+from platform_sim import contract, messages
+from platform_sim.contract import PlatformMeasurement
+
+pytestmark = pytest.mark.graph
+
+
+def latest_values(diagnostics: list, node: str) -> dict[str, str]:
+    for d in reversed(diagnostics):
+        for s in d.status:
+            if s.name.startswith(node):
+                level = s.level[0] if isinstance(s.level, bytes) else s.level  # a byte field
+                return {kv.key: kv.value for kv in s.values} | {"_message": s.message,
+                                                                  "_level": level}
+    return {}
+
+
+def joint_state(stamp_ns: int, names, effort=(), position=(), velocity=()) -> JointState:
+    msg = JointState(name=list(names), effort=list(effort), position=list(position),
+                     velocity=list(velocity))
+    msg.header.stamp = messages.to_stamp(stamp_ns)
+    msg.header.frame_id = contract.STATE_FRAME
+    return msg
+
+
+def test_plant_rejects_bad_commands_and_integrates_only_good_ones(ros_graph):
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
+    # depth 100: a burst of 20 must not overwrite itself in the publisher's own history
+    commands = ros_graph.publisher(contract.COMMAND_TOPIC, JointState,
+                                   QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    ros_graph.start_plant(fidelity="analytical")
+    ros_graph.wait_for(lambda: commands.get_subscription_count() >= 1 and states, 30,
+                       "the plant")
+    motors = contract.MOTOR_JOINTS
+    bad = [joint_state(0, motors, [float("nan"), 1.0]),  # NaN
+           joint_state(0, motors, [1.0, float("inf")]),  # Inf
+           joint_state(0, motors, [1.0, 2.0, 3.0]),  # wrong length
+           joint_state(0, ("left", "right"), [1.0, 2.0]),  # wrong joint names
+           joint_state(5_000_000, motors, [1.0, 2.0])]  # a future step
+    for msg in bad:
+        commands.publish(msg)
+    ros_graph.wait_for(lambda: latest_values(diagnostics, "platform_sim").get(
+        "malformed_command") == "4" and latest_values(diagnostics, "platform_sim").get(
+        "future_stamp") == "1", 30, "the plant to count the bad commands")
+    assert {messages.decode_state(s).time_ns for s in states} == {0}  # nothing integrated
+    good = messages.encode_command(0, np.array([1.0, 1.0]))
+    for _ in range(20):  # a burst of the same command: applied once
+        commands.publish(good)
+    ros_graph.wait_for(lambda: any(messages.decode_state(s).time_ns == 1_000_000
+                                   for s in states), 30, "step 1")
+    # The plant's reader keeps the last 10 (keep-last): what a burst delivers beyond that is
+    # dropped by DDS; what arrives is applied once and the rest counted as repeats.
+    ros_graph.wait_for(lambda: int(latest_values(diagnostics, "platform_sim").get(
+        "duplicate_stamp", 0)) >= 9, 30, "the repeats to be counted")
+    values = latest_values(diagnostics, "platform_sim")
+    assert int(values["duplicate_stamp"]) <= 19
+    assert values["applied_commands"] == "1" and values["step"] == "1"
+    assert values["_level"] == 1  # WARN: rejected input, still running
+
+
+def test_controller_rejects_bad_states_and_publishes_nothing_for_them(ros_graph):
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    commands = ros_graph.subscribe(contract.COMMAND_TOPIC, JointState, raw=True)
+    states = ros_graph.publisher(contract.STATE_TOPIC, JointState)
+    ros_graph.publish_trajectory(sample(TrajectorySpec(profile="hold", duration_s=1), 1e-3))
+    ros_graph.start_controller("pdf")
+    ros_graph.wait_for(lambda: states.get_subscription_count() >= 1
+                       and "reference" not in latest_values(diagnostics, "pdf").get(
+                           "_message", "waiting for the reference"), 30, "the controller")
+    n = len(contract.STATE_JOINTS)
+    good = [0.0] * n
+    for msg in [joint_state(0, contract.STATE_JOINTS, good, [float("nan")] * n, good),
+                joint_state(0, contract.STATE_JOINTS[:-1], good[:-1], good[:-1], good[:-1]),
+                joint_state(0, ["a"] * n, good, good, good)]:
+        states.publish(msg)
+    ros_graph.wait_for(lambda: latest_values(diagnostics, "pdf").get("malformed_state") == "3",
+                       30, "three rejected states")
+    m = PlatformMeasurement(5_000_000, np.zeros(n), np.zeros(n), np.zeros(2))
+    states.publish(messages.encode_state(m))
+    ros_graph.wait_for(lambda: len(commands) == 1, 30, "the answer to a good state")
+    states.publish(messages.encode_state(PlatformMeasurement(3_000_000, np.zeros(n),
+                                                             np.zeros(n), np.zeros(2))))
+    ros_graph.wait_for(lambda: latest_values(diagnostics, "pdf").get("out_of_order_state")
+                       == "1", 30, "the out-of-order state to be counted")
+    assert [messages.decode_command(c)[0] for c in commands] == [5_000_000]
+
+
+def test_drive_states_servo_off_emergency_stop_and_reset(ros_graph):
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
+    ros_graph.start_plant(fidelity="analytical")
+    ros_graph.act_as_controller(lambda m: np.array([2.0, 2.0]))
+    ros_graph.wait_for(lambda: len(states) > 50, 30, "the loop to run")
+    assert ros_graph.call("/platform/servo_on", SetBool, SetBool.Request(data=False)).success
+    seen = len(states)
+    ros_graph.wait_for(lambda: len(states) > seen + 50, 30, "steps with the servo off")
+    assert np.allclose(messages.decode_state(states[-1]).applied_force_n, 0.0, atol=1e-9)
+    ros_graph.call("/platform/servo_on", SetBool, SetBool.Request(data=True))
+    reply = ros_graph.call("/platform/emergency_stop", Trigger, Trigger.Request())
+    assert reply.success
+    ros_graph.wait_for(lambda: latest_values(diagnostics, "platform_sim").get("_message")
+                       == "emergency stop", 30, "the emergency stop on /diagnostics")
+    assert latest_values(diagnostics, "platform_sim")["_level"] == 2
+    stopped = len(states)
+    reply = ros_graph.call("/platform/reset_alarm", Trigger, Trigger.Request())
+    assert reply.message == "cleared: emergency stop"
+    ros_graph.wait_for(lambda: len(states) > stopped + 50, 30, "the loop to run again")
+    assert latest_values(diagnostics, "platform_sim")["alarm"] == "none"
