@@ -1,4 +1,6 @@
-"""The whole graph for users with a full ROS 2 install: ``ros2 launch experiment_runner graph.launch.py``.
+"""The whole graph, for users with a full ROS 2 install.
+
+``ros2 launch experiment_runner graph.launch.py``.
 
 Arguments: controller:=pdf|smc, fidelity:=high_fidelity|analytical, plant_params:=<file>,
 controller_params:=<file> (``ros__parameters`` YAML files, optional). The plant runs unbounded
