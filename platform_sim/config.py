@@ -25,11 +25,11 @@ class LoopConfig:
     real_time_factor: float = field(default=1.0, metadata=spec(
         "free-running mode only: simulated seconds per wall-clock second", "", 0.01, 100.0))
     command_timeout_s: float = field(default=3.0, metadata=spec(
-        "watchdog: wall-clock time without the awaited command before the drives are "
-        "disabled with an alarm (lockstep); free-running: the timeout is this many periods "
-        "times missed_commands_limit", "s", 0.05, 3600.0))
+        "lockstep watchdog: wall-clock time without the awaited command before the drives "
+        "are disabled with an alarm", "s", 0.05, 3600.0))
     missed_commands_limit: int = field(default=5, metadata=spec(
-        "free-running mode: periods without a fresh command before the watchdog trips", "",
+        "free-running watchdog: periods without a fresh command before the drives are "
+        "disabled with an alarm", "",
         1, 1000))
     handshake_interval_s: float = field(default=0.1, metadata=spec(
         "start-up: the first state is re-sent at this wall-clock interval until the loop "

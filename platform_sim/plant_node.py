@@ -59,10 +59,16 @@ class PlantNode(Node):
         self.create_service(SetBool, "/platform/servo_on", self._on_servo_on)
         self.create_service(Trigger, "/platform/emergency_stop", self._on_emergency_stop)
         self.create_service(Trigger, "/platform/reset_alarm", self._on_reset_alarm)
-        self.create_timer(0.02, self._on_tick, clock=self._wall)
+        if loop.lockstep:
+            self.create_timer(0.02, self._on_tick, clock=self._wall)
+        else:
+            self._held_forces, self._held_step = np.zeros(2), None
+            self.create_timer(loop.period_s / loop.real_time_factor, self._on_free_run_tick,
+                              clock=self._wall)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
         self._state_msgs = self._step0_msgs = self._messages_for(self.measurement)
-        self._publish_if_allowed()
+        if loop.lockstep:
+            self._publish_if_allowed()
         self._last_handshake = time.monotonic()
         self.get_logger().info(
             f"{self.config.fidelity} plant, period {loop.period_s * 1e3:g} ms, "
@@ -95,6 +101,9 @@ class PlantNode(Node):
         except messages.BadMessage as exc:
             self._reject("malformed_command", str(exc))
             return
+        if not self.config.loop.lockstep:
+            self._hold_command(stamp_ns, forces)
+            return
         kind = self.protocol.classify_command(stamp_ns)
         if kind != "current":
             self._reject(kind, f"stamp {stamp_ns} ns while at step {self.protocol.step}")
@@ -102,16 +111,22 @@ class PlantNode(Node):
         if self.alarm:
             self.protocol.counts["ignored_in_alarm"] += 1
             return
+        if self._step(forces):
+            self._state_msgs = self._messages_for(self.measurement)
+            self._publish_if_allowed()
+
+    def _step(self, forces: np.ndarray) -> bool:
+        """Advance one period; False if the step did not happen or the run is over."""
         if not self.servo_enabled:
             forces = np.zeros(2)
         try:
             self.measurement = self.machine.advance(forces)
         except ValueError as exc:
             self._reject("invalid_command", str(exc))
-            return
+            return False
         except PlantFault as exc:
             self._raise_alarm(f"plant fault at step {self.protocol.step}: {exc}")
-            return
+            return False
         self._watch_saturation()
         self.protocol.advanced()
         self.protocol.counts["applied_commands"] += 1
@@ -123,9 +138,31 @@ class PlantNode(Node):
             self.get_logger().info(f"finished {self.protocol.step} steps, "
                                    f"{per_step_us:.0f} us per step")
             self._publish_diagnostics()
+            return False
+        return True
+
+    # -- free-running (real-time) mode: the plant keeps time, the last command holds -------
+    def _hold_command(self, stamp_ns: int, forces: np.ndarray) -> None:
+        step, rest = divmod(stamp_ns, self.machine.period_ns)
+        if rest or step > self.protocol.step:
+            self._reject("future_stamp", f"stamp {stamp_ns} ns while at step {self.protocol.step}")
+        elif self._held_step is not None and step <= self._held_step:
+            self._reject("duplicate_stamp", f"stamp {stamp_ns} ns after step {self._held_step}")
+        else:
+            self._held_forces, self._held_step = forces, step
+
+    def _on_free_run_tick(self) -> None:
+        if self.alarm or self.protocol.finished:
             return
-        self._state_msgs = self._messages_for(self.measurement)
-        self._publish_if_allowed()
+        late = self.protocol.step - (self._held_step if self._held_step is not None else 0)
+        if self._held_step is not None and late > self.config.loop.missed_commands_limit:
+            self._raise_alarm(f"watchdog: no fresh command for {late} periods (controller "
+                              "stopped, hung or too slow for real time)")
+            return
+        if self._step(self._held_forces):
+            clock_msg, state_msg = self._messages_for(self.measurement)
+            self.clock_pub.publish(clock_msg)
+            self.state_pub.publish(state_msg)
 
     def _watch_saturation(self) -> None:
         """The drives' overload alarm: a motor at its limit for saturation_alarm_s."""

@@ -116,3 +116,19 @@ def test_drive_states_servo_off_emergency_stop_and_reset(ros_graph):
     assert reply.message == "cleared: emergency stop"
     ros_graph.wait_for(lambda: len(states) > stopped + 50, 30, "the loop to run again")
     assert latest_values(diagnostics, "platform_sim")["alarm"] == "none"
+
+
+def test_free_running_plant_keeps_time_and_trips_its_watchdog(ros_graph):
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
+    commands = ros_graph.publisher(contract.COMMAND_TOPIC, JointState)
+    ros_graph.start_plant(**{"fidelity": "analytical", "loop.lockstep": False,
+                             "loop.missed_commands_limit": 20})
+    ros_graph.wait_for(lambda: len(states) > 50 and commands.get_subscription_count() >= 1,
+                       30, "states without any command: the plant keeps time")
+    stamps = [messages.decode_state(s).time_ns for s in states[:50]]
+    assert stamps == sorted(stamps) and len(set(stamps)) == 50
+    now = messages.decode_state(states[-1]).time_ns
+    commands.publish(messages.encode_command(now, np.array([1.0, 1.0])))  # one, then silence
+    ros_graph.wait_for(lambda: "no fresh command" in latest_values(
+        diagnostics, "platform_sim").get("_message", ""), 30, "the free-running watchdog")
