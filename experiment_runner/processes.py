@@ -55,17 +55,22 @@ class DomainLease:
         self.release()
 
 
+def with_own_prefix(env: dict[str, str]) -> dict[str, str]:
+    """``env`` with this install's prefix first on AMENT_PREFIX_PATH (the wheels do not set it,
+    and without it neither ``ros2 run`` nor the ament index finds our packages)."""
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+                if p and p != sys.prefix]
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
+    return env
+
+
 def graph_environment(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
     """The environment of every process of one graph: its domain, localhost-only discovery,
-    and this install's prefix on AMENT_PREFIX_PATH (the wheels do not set it)."""
-    env = dict(os.environ if base is None else base)
+    and this install's prefix on AMENT_PREFIX_PATH."""
+    env = with_own_prefix(dict(os.environ if base is None else base))
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    if sys.prefix not in prefixes:
-        prefixes.insert(0, sys.prefix)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -92,6 +97,7 @@ def write_parameters_file(path: Path, parameters: dict) -> Path:
 
 def resolve_executable(package: str, executable: str) -> Path:
     """``<prefix of package>/lib/<package>/<executable>``, as ``ros2 run`` resolves it."""
+    with_own_prefix(os.environ)  # a user of the console scripts need not set it
     try:
         prefix = get_package_prefix(package)
     except (PackageNotFoundError, KeyError, ValueError, OSError) as exc:
