@@ -9,7 +9,9 @@ from ament_index_python.packages import get_package_prefix, get_package_share_di
 from experiment_runner.processes import graph_environment
 
 EXECUTABLES = {"platform_sim": ["plant"], "servo_controller": ["smc", "pdf"],
-               "experiment_runner": ["runner", "analyse", "player"]}
+               "experiment_runner": ["runner", "analyse", "player", "repair", "identify_plant",
+                                     "design_smc", "reduce_to_pdf", "frequency_response",
+                                     "servo_design_chain"]}
 
 
 @pytest.mark.parametrize("package", sorted(EXECUTABLES))
@@ -28,7 +30,9 @@ def bad_invocation(package: str, executable: str, tmp_path: Path) -> tuple[list[
         return ["--ros-args", "-p", "stale_state_timeout_s:=-1.0"], "stale_state_timeout_s"
     if executable == "runner":
         return ["--controller", "nonexistent"], "nonexistent"
-    return [str(tmp_path / "no_such_bag")], "no_such_bag"
+    if executable in ("analyse", "player", "repair"):
+        return [str(tmp_path / "no_such_bag")], "no_such_bag"
+    return [str(tmp_path / "no_such_file")], "required: --output"  # the design tools
 
 
 @pytest.mark.parametrize("package,executable",
