@@ -147,6 +147,20 @@ class GraphHarness:
         self.lease.release()
 
 
+def pids_mentioning(text: str) -> list[int]:
+    """PIDs of the processes whose command line mentions ``text``: with a test's tmp_path,
+    what is still running of the graph it started (the params files live there)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if text in (entry / "cmdline").read_bytes().decode(errors="replace"):
+                    found.append(int(entry.name))
+            except OSError:
+                continue
+    return found
+
+
 @pytest.fixture
 def ros_graph(tmp_path: Path) -> Iterator[GraphHarness]:
     """A private ROS graph for one test; everything it started is stopped afterwards."""

@@ -8,6 +8,7 @@ from pathlib import Path
 from ament_index_python.packages import get_package_prefix
 
 from experiment_runner.bag.reader import iter_messages
+from experiment_runner.testing import pids_mentioning
 from platform_sim import contract
 
 RUNNER = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner/runner"
@@ -19,19 +20,6 @@ def start_runner(out: Path, *settings: str, name: str = "fault") -> subprocess.P
         args += ["--set", s]
     return subprocess.Popen(args, env=dict(os.environ), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-
-
-def pids_mentioning(text: str) -> list[int]:
-    """PIDs whose command line mentions ``text`` (the params files live under tmp_path)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                if text in (entry / "cmdline").read_bytes().decode(errors="replace"):
-                    found.append(int(entry.name))
-            except OSError:
-                continue
-    return found
 
 
 def node_pid(out: Path, params_file: str) -> int:

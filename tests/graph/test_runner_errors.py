@@ -6,6 +6,8 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_prefix
 
+from experiment_runner.testing import pids_mentioning
+
 RUNNER = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner/runner"
 
 
@@ -13,19 +15,6 @@ def run_runner(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([str(RUNNER), "--quiet", "--output", str(cwd / "out"), *args],
                           env=dict(os.environ), capture_output=True, text=True, timeout=120,
                           cwd=cwd)
-
-
-def processes_mentioning(text: str) -> list[int]:
-    """PIDs whose command line mentions ``text`` (our params files live under tmp_path)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                if text in (entry / "cmdline").read_bytes().decode(errors="replace"):
-                    found.append(int(entry.name))
-            except OSError:
-                continue
-    return found
 
 
 def one_line_error(done: subprocess.CompletedProcess) -> str:
@@ -65,4 +54,4 @@ def test_a_controller_that_cannot_run_ends_the_run_cleanly(tmp_path, executable,
                       "--set", "plant.fidelity=analytical", cwd=tmp_path)
     assert done.returncode == 1
     assert expected in one_line_error(done)
-    assert processes_mentioning(str(tmp_path)) == []
+    assert pids_mentioning(str(tmp_path)) == []
