@@ -61,7 +61,8 @@ def ping(steps: int) -> None:
     node.create_timer(0.1, resend_first)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    executor.spin_until_future_complete(done, timeout_sec=600)
+    while not done.done():  # as the runner does (see experiment_runner/graph.py)
+        executor.spin_once(timeout_sec=0.1)
     print(f"{done.result() * 1e6:.1f}", flush=True)
     rclpy.shutdown()
 

@@ -14,6 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 
 from experiment_runner.bag.reader import load_run
@@ -24,6 +25,7 @@ from experiment_runner.inprocess import run_in_process
 from experiment_runner.processes import DomainLease, graph_environment
 from experiment_runner.testing import GraphHarness
 from platform_sim import contract, messages
+from platform_sim.config import PlantConfig
 from platform_sim.contract import PlatformMeasurement
 
 
@@ -87,6 +89,26 @@ def writer_messages_per_s(count: int, work: Path) -> float:
         return count / (time.perf_counter() - start)
 
 
+def plant_alone_us(fidelity: str, periods: int = 5000) -> float:
+    """The machine's cost per 1 ms period, sliding back and forth (friction kinks included)."""
+    machine = PlantConfig(fidelity=fidelity).build_machine()
+    machine.reset()
+    forces = 3.0 * np.cos(2 * np.pi * np.arange(periods) / 400.0)  # 0..7 mm at 2.5 Hz
+    start = time.perf_counter()
+    for f in forces:
+        machine.advance(np.array([f, f]))
+    return (time.perf_counter() - start) / periods * 1e6
+
+
+def matvec_us(count: int = 20000) -> float:
+    """A bare 16x16 numpy matrix-vector product: the baseline of the plant's cost."""
+    a, x = np.eye(16), np.ones(16)
+    start = time.perf_counter()
+    for _ in range(count):
+        x = a @ x
+    return (time.perf_counter() - start) / count * 1e6
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="make bench", description=__doc__.split("\n")[0])
     p.add_argument("--results", default="results")
@@ -108,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
         start = time.perf_counter()
         run_in_process(e)
         out["c_in_process_us"] = (time.perf_counter() - start) / e.steps * 1e6
+        print("(c) plant alone ...", flush=True)
+        out["matvec_us"] = matvec_us()
+        out["plant_alone_us"] = {f: plant_alone_us(f) for f in ("analytical", "high_fidelity")}
         print("(d) bag writer alone ...", flush=True)
         out["d_writer_msgs_per_s"] = writer_messages_per_s(300_000, work)
         print("(e) analysis ...", flush=True)
@@ -122,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         "graph": step_s / (out["b_graph_us"] * 1e-6),
         "graph_recording": step_s / (out["b_graph_recording_us"] * 1e-6),
         "in_process": step_s / (out["c_in_process_us"] * 1e-6),
+        **{f"plant_alone_{f}": step_s / (us * 1e-6) for f, us in out["plant_alone_us"].items()},
         "analysis": e.steps * step_s / out["e_analysis_s"]}
     out["writer_headroom"] = out["d_writer_msgs_per_s"] / (3 / (out["b_graph_recording_us"]
                                                                  * 1e-6))

@@ -176,7 +176,10 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
 
             node.create_timer(0.05, watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
             try:
-                executor.spin_until_future_complete(outcome)
+                # Not spin_until_future_complete: in rclpy 7.1 it adds a done callback to the
+                # future on every callback it runs, so the runner's memory grew ~200 B a step.
+                while not outcome.done():
+                    executor.spin_once(timeout_sec=0.1)
             except (KeyboardInterrupt, ExternalShutdownException):
                 fail(f"interrupted at step {recorder.complete_steps}")
             reason = outcome.result()

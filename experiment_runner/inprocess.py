@@ -27,11 +27,12 @@ def run_in_process(experiment: Experiment,
     velocity = np.empty_like(position)
     applied = np.empty((steps, 2))
     command = np.empty((steps, 2))
+    sample, compute, advance = reference.sample, law.compute, machine.advance
     for k in range(steps):
         time_ns[k], position[k], velocity[k], applied[k] = (m.time_ns, m.position, m.velocity,
                                                             m.applied_force_n)
-        command[k] = law.compute(m, reference.sample(m.time_ns))
-        m = machine.advance(command[k])
+        command[k] = compute(m, sample(m.time_ns))
+        m = advance(command[k])
         if progress is not None and (k + 1) % 1000 == 0:
             progress(k + 1, steps)
     return RunRecord(

@@ -88,8 +88,8 @@ class Recorder:
         self._on_event = on_event
         self.error = ""
         self.event_count = 0
-        depth = max(10, window_steps + 10)
-        data_qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        data_qos = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
+                              reliability=ReliabilityPolicy.RELIABLE)
         latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
         event_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -97,7 +97,8 @@ class Recorder:
         # arrives, so the handshake cannot deadlock on a lost first ack.
         self.ack_pub = node.create_publisher(UInt64, contract.RECORDER_ACK_TOPIC, latched_qos)
         for topic, msg_type in DATA_TOPICS.items():
-            channel = writer.add_topic(topic, type_name(msg_type), "reliable")
+            channel = writer.add_topic(topic, type_name(msg_type),
+                                       {"depth": contract.PER_STEP_HISTORY_DEPTH})
             node.create_subscription(msg_type, topic, self._data_callback(topic, channel),
                                      data_qos, raw=True)
         for topic, msg_type in LATCHED_TOPICS.items():

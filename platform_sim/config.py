@@ -6,6 +6,7 @@ in-process run of one configuration are the same computation.
 """
 from dataclasses import dataclass, field
 
+from platform_sim.contract import MAX_RECORDER_WINDOW_STEPS
 from platform_sim.machine import EmulatedMachine
 from platform_sim.model.disturbances import Disturbances
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
@@ -36,8 +37,8 @@ class LoopConfig:
         "(and the recorder, if any) has answered it", "s", 0.001, 10.0))
     recorder_window_steps: int = field(default=0, metadata=spec(
         "flow control: at most this many steps ahead of what the recorder acknowledged on "
-        "/experiment/recorder_ack; 0 = no recorder, do not wait", "", 0, 100000,
-        read_only=True))
+        "/experiment/recorder_ack; 0 = no recorder, do not wait", "", 0,
+        MAX_RECORDER_WINDOW_STEPS, read_only=True))
     saturation_alarm_s: float = field(default=2.0, metadata=spec(
         "servo alarm: a motor held at its force limit this long (simulated time) disables the "
         "drives; 0 = off. A limit cycle that only touches the limit is a result, not an alarm",

@@ -18,6 +18,12 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 
 STATE_FRAME = "platform_base"
 
+# Flow control with a recorder: the plant runs at most the window ahead of the recorder's
+# acknowledgement, so every publisher of a per-step topic must keep at least that many samples
+# for a lagging reliable reader (keep-last history overwrites what was not yet delivered).
+MAX_RECORDER_WINDOW_STEPS = 1000
+PER_STEP_HISTORY_DEPTH = MAX_RECORDER_WINDOW_STEPS + 10
+
 # /platform/state, sensor_msgs/JointState: position (m or rad), velocity (m/s or rad/s),
 # effort: the applied (limited, lagged) motor force in N at the two scale entries, 0 elsewhere.
 STATE_JOINTS = (

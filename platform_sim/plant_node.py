@@ -45,8 +45,8 @@ class PlantNode(Node):
         self._loop_started = self._loop_wall_s = 0.0  # wall time of steps 1..last, for users
         self._saturated_steps = np.zeros(2, dtype=int)
 
-        depth = max(10, loop.recorder_window_steps + 10)
-        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE)
         self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, qos)
         self.state_pub = self.create_publisher(JointState, contract.STATE_TOPIC, qos)
         self.diag_pub = self.create_publisher(messages.DiagnosticArray,

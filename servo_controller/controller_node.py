@@ -63,7 +63,8 @@ class ControllerNode(Node):
         self._last_stale_check = time.monotonic()
         self.alarm = ""  # latched: zero force until reset
 
-        control = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        control = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
+                             reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.command_pub = self.create_publisher(JointState, contract.COMMAND_TOPIC, control)

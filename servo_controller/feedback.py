@@ -5,6 +5,7 @@ velocity is a difference of quantised positions, and the yaw is a difference of 
 (notes 3(e): the 1e-6 rad yaw quantum times the SMC's yaw gain is about 0.75 N of chatter).
 """
 from dataclasses import dataclass
+from math import isfinite
 from typing import Literal, get_args
 
 import numpy as np
@@ -14,6 +15,9 @@ from platform_sim import contract
 FeedbackSource = Literal["true_state", "scales"]
 FEEDBACK_SOURCES: tuple[str, ...] = get_args(FeedbackSource)
 _STATE_SIZE = len(contract.STATE_JOINTS)
+_FORCE_SIZE = len(contract.MOTOR_JOINTS)
+_STATE_SHAPE, _FORCE_SHAPE = (_STATE_SIZE,), (_FORCE_SIZE,)
+_FLOAT = np.dtype(float)
 
 
 @dataclass(frozen=True)
@@ -79,7 +83,7 @@ class FeedbackEstimator:
             raise ValueError(f"period_s: must be > 0, got {period_s}")
         self.period_s = float(period_s)
         self.configure(source, d1_m, d2_m)
-        self._previous_scales: np.ndarray | None = None
+        self._previous_scales: tuple[float, float] | None = None
 
     def configure(self, source: FeedbackSource, d1_m: float, d2_m: float) -> None:
         """Change the source or the geometry; the differencing memory is kept."""
@@ -96,18 +100,47 @@ class FeedbackEstimator:
 
     def update(self, measurement: contract.PlatformMeasurement) -> Feedback:
         """The feedback for this period; ValueError on a malformed or non-finite measurement."""
-        check_measurement(measurement)
-        position = np.asarray(measurement.position, dtype=float)
-        velocity = np.asarray(measurement.velocity, dtype=float)
-        scales = position[[contract.SCALE_1, contract.SCALE_2]]
-        previous, self._previous_scales = self._previous_scales, scales
+        return Feedback(*self.update_values(measurement))
+
+    def update_values(self, measurement: contract.PlatformMeasurement) -> tuple[float, ...]:
+        """``update`` as the tuple ``(y, v, xi, w, y1, v1, y2, v2)`` of Python floats.
+
+        The laws' per-period path: the same checks and the same arithmetic, in scalars (no
+        Feedback object, no numpy for 2-vectors).
+        """
+        position, velocity = _checked_lists(measurement)
+        scale_1, scale_2 = position[contract.SCALE_1], position[contract.SCALE_2]
+        previous, self._previous_scales = self._previous_scales, (scale_1, scale_2)
         d1, d2 = self.d1_m, self.d2_m
         if self.source == "true_state":
             y, xi = position[contract.Y], position[contract.YAW]
             v, w = velocity[contract.Y], velocity[contract.YAW]
-            return Feedback(y, v, xi, w, y - d1 * xi, v - d1 * w, y + d2 * xi, v + d2 * w)
-        rates = np.zeros(2) if previous is None else (scales - previous) / self.period_s
+            return y, v, xi, w, y - d1 * xi, v - d1 * w, y + d2 * xi, v + d2 * w
+        if previous is None:
+            v1 = v2 = 0.0
+        else:
+            v1 = (scale_1 - previous[0]) / self.period_s
+            v2 = (scale_2 - previous[1]) / self.period_s
         span = d1 + d2
-        (y1, y2), (v1, v2) = scales, rates
-        return Feedback((d2 * y1 + d1 * y2) / span, (d2 * v1 + d1 * v2) / span,
-                        (y2 - y1) / span, (v2 - v1) / span, y1, v1, y2, v2)
+        y1, y2 = scale_1, scale_2
+        return ((d2 * y1 + d1 * y2) / span, (d2 * v1 + d1 * v2) / span,
+                (y2 - y1) / span, (v2 - v1) / span, y1, v1, y2, v2)
+
+
+def _checked_lists(measurement: contract.PlatformMeasurement) -> tuple[list, list]:
+    """The measurement's position and velocity as lists of floats, after
+    ``check_measurement``'s checks (done in full only if the cheap ones fail)."""
+    position, velocity = measurement.position, measurement.velocity
+    force = measurement.applied_force_n
+    if (type(position) is np.ndarray and type(velocity) is np.ndarray
+            and type(force) is np.ndarray and position.dtype == _FLOAT
+            and velocity.dtype == _FLOAT and force.dtype == _FLOAT
+            and position.shape == _STATE_SHAPE and velocity.shape == _STATE_SHAPE
+            and force.shape == _FORCE_SHAPE):
+        position, velocity = position.tolist(), velocity.tolist()
+        # The sum is finite unless an entry is not (or it overflows: then the full check).
+        if isfinite(sum(position) + sum(velocity) + sum(force.tolist())):
+            return position, velocity
+    check_measurement(measurement)
+    return (np.asarray(measurement.position, dtype=float).tolist(),
+            np.asarray(measurement.velocity, dtype=float).tolist())

@@ -3,7 +3,9 @@
 The trajectory arrives as samples (``/experiment/trajectory``); a law asks for the reference at
 the stamp of each state message, which need not fall on a sample.
 """
+from bisect import bisect_right
 from dataclasses import dataclass
+from math import isfinite
 
 import numpy as np
 
@@ -18,7 +20,8 @@ def _finite_vector(name: str, value) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (_REFERENCE_SIZE,):
         raise ValueError(f"{name}: shape {array.shape}, expected ({_REFERENCE_SIZE},)")
-    if not np.all(np.isfinite(array)):
+    first, second = array.tolist()  # two math.isfinite are far cheaper than np.isfinite
+    if not (isfinite(first) and isfinite(second)):
         raise ValueError(f"{name}: must be finite, got {array}")
     return array
 
@@ -38,8 +41,30 @@ class ReferenceSample:
     acceleration: np.ndarray
 
     def __post_init__(self) -> None:
-        for name in ("position", "velocity", "acceleration"):
-            object.__setattr__(self, name, _finite_vector(name, getattr(self, name)))
+        set_field = object.__setattr__
+        set_field(self, "position", _finite_vector("position", self.position))
+        set_field(self, "velocity", _finite_vector("velocity", self.velocity))
+        set_field(self, "acceleration", _finite_vector("acceleration", self.acceleration))
+
+    @classmethod
+    def _from_values(cls, values: list) -> "ReferenceSample":
+        """From ``[r_y, r_xi, v_y, v_xi, a_y, a_xi]``; the same checks as the constructor.
+
+        The per-period path of ``SampledTrajectory.sample``: the values are Python floats,
+        checked with math.isfinite, and the three arrays are built without the generic
+        conversions of ``__init__``.
+        """
+        p0, p1, v0, v1, a0, a1 = values
+        if not isfinite(p0 + p1 + v0 + v1 + a0 + a1):  # else all six are finite
+            for name, pair in (("position", (p0, p1)), ("velocity", (v0, v1)),
+                               ("acceleration", (a0, a1))):
+                _finite_vector(name, pair)  # raises naming the first non-finite one
+        sample = object.__new__(cls)
+        fields = sample.__dict__
+        fields["position"] = np.array((p0, p1))
+        fields["velocity"] = np.array((v0, v1))
+        fields["acceleration"] = np.array((a0, a1))
+        return sample
 
     @classmethod
     def at_rest(cls, position=(0.0, 0.0)) -> "ReferenceSample":
@@ -95,6 +120,10 @@ class SampledTrajectory:
         self.position = samples["position"]
         self.velocity = samples["velocity"]
         self.acceleration = samples["acceleration"]
+        # What sample() reads, as Python ints and floats (scalar arithmetic on 2-vectors is
+        # several times cheaper than numpy's): taken here, so the samples are those given.
+        self._times = self.time_ns.tolist()
+        self._rows = np.hstack([self.position, self.velocity, self.acceleration]).tolist()
 
     @property
     def duration_ns(self) -> int:
@@ -102,7 +131,7 @@ class SampledTrajectory:
         return int(self.time_ns[-1] - self.time_ns[0])
 
     def _sample_at(self, k: int) -> ReferenceSample:
-        return ReferenceSample(self.position[k], self.velocity[k], self.acceleration[k])
+        return ReferenceSample._from_values(self._rows[k])
 
     def sample(self, time_ns: int) -> ReferenceSample:
         """The reference at ``time_ns`` (ns, same clock as ``self.time_ns``).
@@ -114,21 +143,32 @@ class SampledTrajectory:
             r(s)  = h00 p_k + h h10 v_k + h01 p_{k+1} + h h11 v_{k+1}
             h00 = 2s^3 - 3s^2 + 1, h10 = s^3 - 2s^2 + s, h01 = -2s^3 + 3s^2, h11 = s^3 - s^2
             r'(s) = dr/ds / h,   r'' = (1 - s) a_k + s a_{k+1}
+
+        Evaluated per joint in Python floats, in the order of operations of the elementwise
+        numpy expressions it replaced, so the values are the same to the bit.
         """
         time_ns = int(time_ns)
-        k = int(np.searchsorted(self.time_ns, time_ns, side="right")) - 1
+        times = self._times
+        k = bisect_right(times, time_ns) - 1
         if k < 0:
             return self._sample_at(0)
-        if k >= self.time_ns.size - 1:
-            return self._sample_at(self.time_ns.size - 1)
-        step_ns = int(self.time_ns[k + 1] - self.time_ns[k])
-        s = (time_ns - int(self.time_ns[k])) / step_ns
+        if k >= len(times) - 1:
+            return self._sample_at(len(times) - 1)
+        step_ns = times[k + 1] - times[k]
+        s = (time_ns - times[k]) / step_ns
         h = step_ns / _NS_PER_S
-        p0, p1 = self.position[k], self.position[k + 1]
-        v0, v1 = self.velocity[k], self.velocity[k + 1]
-        position = ((2 * s**3 - 3 * s**2 + 1) * p0 + h * (s**3 - 2 * s**2 + s) * v0
-                    + (-2 * s**3 + 3 * s**2) * p1 + h * (s**3 - s**2) * v1)
-        velocity = ((6 * s**2 - 6 * s) * (p0 - p1) / h + (3 * s**2 - 4 * s + 1) * v0
-                    + (3 * s**2 - 2 * s) * v1)
-        acceleration = (1.0 - s) * self.acceleration[k] + s * self.acceleration[k + 1]
-        return ReferenceSample(position, velocity, acceleration)
+        p0y, p0x, v0y, v0x, a0y, a0x = self._rows[k]
+        p1y, p1x, v1y, v1x, a1y, a1x = self._rows[k + 1]
+        s2, s3 = s**2, s**3
+        h00, h10 = 2 * s3 - 3 * s2 + 1, h * (s3 - 2 * s2 + s)
+        h01, h11 = -2 * s3 + 3 * s2, h * (s3 - s2)
+        d00, d10, d11 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, 3 * s2 - 2 * s
+        rest = 1.0 - s
+        return ReferenceSample._from_values([
+            h00 * p0y + h10 * v0y + h01 * p1y + h11 * v1y,
+            h00 * p0x + h10 * v0x + h01 * p1x + h11 * v1x,
+            d00 * (p0y - p1y) / h + d10 * v0y + d11 * v1y,
+            d00 * (p0x - p1x) / h + d10 * v0x + d11 * v1x,
+            rest * a0y + s * a1y,
+            rest * a0x + s * a1x,
+        ])

@@ -25,11 +25,51 @@ A period is cut into ``substeps`` equal substeps, and the one containing the com
 ``delay_s`` is cut there, so that within each piece the command is constant. The substep
 length only bounds the cells (event location) and how finely held disturbances are sampled.
 """
+import ctypes
+import glob
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy
 import scipy.linalg
+
+
+def _openblas_thread_setters() -> list:
+    """``openblas_set_num_threads_local`` of the OpenBLAS copies numpy and scipy bundle (none if
+    they are not found, e.g. another BLAS)."""
+    setters = []
+    for package in (np, scipy):
+        folder = os.path.join(os.path.dirname(os.path.dirname(package.__file__)),
+                              f"{package.__name__}.libs")
+        for path in sorted(glob.glob(os.path.join(folder, "*openblas*.so*"))):
+            try:
+                setter = ctypes.CDLL(path).openblas_set_num_threads_local
+            except (OSError, AttributeError):
+                continue
+            setter.restype, setter.argtypes = ctypes.c_int, [ctypes.c_int]
+            setters.append(setter)
+    return setters
+
+
+_BLAS_THREAD_SETTERS = _openblas_thread_setters()
+
+
+def _expm(matrix: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.expm`` with OpenBLAS on one thread (in this thread only).
+
+    The matrices are small (about 25 x 25): BLAS threads gain nothing, but on a loaded machine
+    they wait for a core, and one expm then takes milliseconds instead of about 40 us. The
+    result does not depend on the thread count (OpenBLAS splits rows and columns, not sums).
+    """
+    previous = [setter(1) for setter in _BLAS_THREAD_SETTERS]
+    try:
+        return scipy.linalg.expm(matrix)
+    finally:
+        for setter, count in zip(_BLAS_THREAD_SETTERS, previous, strict=True):
+            setter(count)
+
 
 FrictionStep = Callable[[list, list, list], tuple[list, list]]
 """``(sliding_end, loads_mid, stuck) -> (friction, stuck)``: the held rule of an event cell.
@@ -263,7 +303,7 @@ class PiecewiseExactIntegrator:
         n, m = a.shape[0], b.shape[1]
         block = np.zeros((n + m, n + m))
         block[:n, :n], block[:n, n:] = a, b
-        return scipy.linalg.expm(block * duration_s)[:n, n:]
+        return _expm(block * duration_s)[:n, n:]
 
     def _maps(self, a: np.ndarray, inputs: np.ndarray, observation: np.ndarray,
               duration_s: float, count: int = 1) -> list[np.ndarray]:
@@ -275,7 +315,7 @@ class PiecewiseExactIntegrator:
         n, m = self.n_states, inputs.shape[1]
         block = np.zeros((n + m, n + m))
         block[:n, :n], block[:n, n:] = a, inputs
-        one_step = scipy.linalg.expm(block * duration_s)[:n, :]
+        one_step = _expm(block * duration_s)[:n, :]
         step = one_step.copy()
         maps = []
         for _ in range(count):
@@ -344,10 +384,10 @@ class PiecewiseExactIntegrator:
     def advance(self, command_previous: np.ndarray, command_new: np.ndarray,
                 disturbance_per_substep: np.ndarray | None) -> None:
         """One control period: commands (2,) each, disturbances (substeps, nd) or None."""
-        w = self.work
+        w, first = self.work, self._command.start
         for (_, new_command, j), length_index in zip(self.pieces, self._piece_length_index,
                                                      strict=True):
-            w[self._command] = command_new if new_command else command_previous
+            w[first], w[first + 1] = command_new if new_command else command_previous
             if disturbance_per_substep is not None:
                 w[self._disturbance] = disturbance_per_substep[j]
             self._advance_piece(length_index)
@@ -392,11 +432,11 @@ class PiecewiseExactIntegrator:
             self._commit(z)
             return remaining
         self._current = None
-        changed = np.flatnonzero(end_signs != signs)
+        changed = (end_signs != signs).nonzero()[0]  # np.flatnonzero, without its wrappers
         start, end = self._observed[changed], z[n + changed]
         crossing = start * end < 0.0  # else the start value is stale (just after an event)
         fraction = np.where(crossing, start / np.where(crossing, start - end, 1.0), 0.0)
-        taken = int(float(np.min(fraction)) * remaining)
+        taken = int(float(np.minimum.reduce(fraction)) * remaining)  # np.min
         while taken > 0:
             z = maps[taken - 1] @ w
             if ((z[n:n + n_signed] > 0.0) & relevant).tobytes() == body:
@@ -406,9 +446,10 @@ class PiecewiseExactIntegrator:
         z = maps[0] @ w
         end_signs = (z[n:n + n_signed] > 0.0) & relevant
         contact_change = end_signs != signs
-        if contact_change[:ns].any() or contact_change[ns + nl:].any():
+        changes = contact_change.tolist()  # any() of a short list is cheaper in Python
+        if any(changes[:ns]) or any(changes[ns + nl:]):
             return 0
-        loads = np.flatnonzero(contact_change[ns:ns + nl] & kink_loads)
+        loads = (contact_change[ns:ns + nl] & kink_loads).nonzero()[0]
         if loads.size:
             z = z + self._kink_correction(pattern, loads, z, length_index)
         self._commit(z)

@@ -1,4 +1,6 @@
 """What every control law shares: input checks, the finite-output guarantee, design gating."""
+from math import isfinite
+
 import numpy as np
 
 from servo_controller.reference import ReferenceSample
@@ -16,11 +18,39 @@ def check_reference(reference: ReferenceSample) -> None:
             raise ValueError(f"reference.{name}: must be finite")
 
 
+def reference_values(reference: ReferenceSample) -> tuple[list, list, list]:
+    """``check_reference``, then the position, velocity and acceleration as lists of floats.
+
+    The per-period path of the laws: one ``isfinite`` of the sum (finite unless an entry is not,
+    or the sum overflows; only then the full check, which raises naming the array).
+    """
+    if not isinstance(reference, ReferenceSample):
+        raise ValueError(f"reference: need a ReferenceSample, got {type(reference).__name__}")
+    position = reference.position.tolist()
+    velocity = reference.velocity.tolist()
+    acceleration = reference.acceleration.tolist()
+    if not isfinite(sum(position) + sum(velocity) + sum(acceleration)):
+        check_reference(reference)
+    return position, velocity, acceleration
+
+
 def check_finite_forces(forces: np.ndarray) -> np.ndarray:
     """``forces`` (2,) if finite; a law never returns NaN or inf, it raises ValueError."""
     if not np.all(np.isfinite(forces)):
         raise ValueError(f"control law produced a non-finite force {forces}")
     return forces
+
+
+def check_finite_pair(force_1: float, force_2: float) -> None:
+    """``check_finite_forces`` for two Python floats."""
+    if not (isfinite(force_1) and isfinite(force_2)):
+        raise ValueError(f"control law produced a non-finite force {np.array([force_1, force_2])}")
+
+
+def clip(value: float, low: float, high: float) -> float:
+    """``np.clip`` of one float, to the bit: NaN passes, a tie keeps ``value`` (signed zeros)."""
+    value = low if value < low else value
+    return high if value > high else value
 
 
 def design_warning(is_stable: bool, allow_unstable: bool, problem: str) -> str | None:

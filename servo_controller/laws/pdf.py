@@ -37,7 +37,12 @@ from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
-from servo_controller.laws.common import check_finite_forces, check_reference, design_warning
+from servo_controller.laws.common import (
+    check_finite_pair,
+    clip,
+    design_warning,
+    reference_values,
+)
 from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.laws.filters import (
     IDENTITY,
@@ -298,9 +303,11 @@ class PdfServo:
         self._feedback.reset()
         self._torque_filter.reset()
         self._notch.reset()
-        self._integrator_m = np.zeros(2)
-        self._velocity_command = np.zeros(2)
-        self._previous_reference: np.ndarray | None = None
+        # Per-motor state as Python floats: scalar arithmetic on 2-vectors is several times
+        # cheaper than numpy's, with the same IEEE operations and so the same values.
+        self._integrator_m = [0.0, 0.0]
+        self._velocity_command = [0.0, 0.0]
+        self._previous_reference: list[float] | None = None
         self._ticks = 0
         self.sync_error_m = 0.0
         self.alarms: set[str] = set()
@@ -334,66 +341,80 @@ class PdfServo:
         self._motor_geometry = _motor_geometry(model)
         self._motor_masses = motor_masses_kg(params)
         self._excitation = ExcitationSignal(params.excitation)
+        g = params.velocity_gain_scale
+        # What compute() needs per period, evaluated once (the same expressions).
+        self._constants = (
+            params.position_loop_ratio, g, params.pk1v, params.pk2v,
+            params.integrator_limit_n / (g * params.pk1v) if params.pk1v > 0.0 else 0.0,
+            (params.acceleration_feedforward * self._motor_masses).tolist(),
+            params.force_limit_n, params.excitation.is_active, params.excitation.injection)
         self.parameters = params
 
     @property
     def integrator_m(self) -> np.ndarray:
         """The velocity-loop integrators z_1, z_2 (m of integrated velocity error)."""
-        return self._integrator_m.copy()
+        return np.array(self._integrator_m)
 
     @property
     def integrator_force_n(self) -> np.ndarray:
         """The integral terms g PK1V z_i (N)."""
         p = self.parameters
-        return p.velocity_gain_scale * p.pk1v * self._integrator_m
+        return p.velocity_gain_scale * p.pk1v * np.array(self._integrator_m)
 
     @property
     def velocity_command(self) -> np.ndarray:
         """The held velocity commands Vcmd_1, Vcmd_2 (m/s)."""
-        return self._velocity_command.copy()
+        return np.array(self._velocity_command)
 
-    def _position_loop(self, position: np.ndarray, reference: np.ndarray) -> None:
-        """Vcmd, the sync error and its alarm, once per position-loop period."""
+    def _position_loop(self, y1: float, y2: float, r1: float, r2: float) -> None:
+        """Vcmd, the sync error and its alarm, once per position-loop period (motor travels
+        y_i, their commands r_i)."""
         p = self.parameters
-        previous = position if self._previous_reference is None else self._previous_reference
-        self._previous_reference = reference
-        self.sync_error_m = float((position[0] - position[1]) - (reference[0] - reference[1]))
-        sync = p.tandem_sync_gain * self.sync_error_m / 2.0 * np.array([-1.0, 1.0])
-        self._velocity_command = (p.position_gain_per_s * (reference - position)
-                                  + p.velocity_feedforward * (reference - previous)
-                                  / p.position_loop_period_s + sync)
+        previous = [y1, y2] if self._previous_reference is None else self._previous_reference
+        self._previous_reference = [r1, r2]
+        self.sync_error_m = float((y1 - y2) - (r1 - r2))
+        sync = p.tandem_sync_gain * self.sync_error_m / 2.0
+        kpos, kvff, period = (p.position_gain_per_s, p.velocity_feedforward,
+                              p.position_loop_period_s)
+        self._velocity_command = [
+            kpos * (r1 - y1) + kvff * (r1 - previous[0]) / period + sync * -1.0,
+            kpos * (r2 - y2) + kvff * (r2 - previous[1]) / period + sync * 1.0]
         if 0.0 < p.sync_error_limit_m < abs(self.sync_error_m):
             self.alarms.add(SYNC_ERROR_ALARM)
         else:
             self.alarms.discard(SYNC_ERROR_ALARM)
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
-        """Motor forces F_1, F_2 (N) for this velocity-loop period; ValueError if not finite."""
-        check_reference(reference)
-        feedback = self._feedback.update(measurement)
-        p = self.parameters
-        position = np.array([feedback.y1, feedback.y2])
-        velocity = np.array([feedback.v1, feedback.v2])
-        injection = p.excitation.injection
-        injected = (self._excitation.per_motor(measurement.time_ns)
-                    if p.excitation.is_active else np.zeros(2))
-        if self._ticks % p.position_loop_ratio == 0:
-            position_command = self._motor_geometry @ reference.position
+        """Motor forces F_1, F_2 (N) for this velocity-loop period; ValueError if not finite.
+
+        In Python floats per motor, each operation the elementwise one of the vector form
+        (the module docstring); the 2 x 2 geometry products stay numpy's, whose BLAS may
+        fuse multiply-adds.
+        """
+        reference_values(reference)  # ValueError unless finite
+        _, _, _, _, y1, v1, y2, v2 = self._feedback.update_values(measurement)
+        ratio, g, pk1v, pk2v, bound, acceleration_gain, limit, active, injection = (
+            self._constants)
+        injected = (self._excitation.per_motor(measurement.time_ns).tolist() if active
+                    else [0.0, 0.0])
+        if self._ticks % ratio == 0:
+            r1, r2 = (self._motor_geometry @ reference.position).tolist()
             if injection == "position_command":
-                position_command = position_command + injected
-            self._position_loop(position, position_command)
+                r1, r2 = r1 + injected[0], r2 + injected[1]
+            self._position_loop(y1, y2, r1, r2)
         self._ticks += 1
-        g = p.velocity_gain_scale
-        bound = p.integrator_limit_n / (g * p.pk1v) if p.pk1v > 0.0 else 0.0
-        velocity_command = self._velocity_command + (
-            injected if injection == "velocity_command" else 0.0)
-        integrator = np.clip(self._integrator_m + self.period_s
-                             * (velocity_command - velocity), -bound, bound)
-        acceleration = self._motor_geometry @ reference.acceleration
-        command = check_finite_forces(
-            g * (p.pk1v * integrator + p.pk2v * velocity)
-            + p.acceleration_feedforward * self._motor_masses * acceleration
-            + (injected if injection == "force" else 0.0))
-        self._integrator_m = integrator
-        filtered = self._notch.step(self._torque_filter.step(command))
-        return check_finite_forces(np.clip(filtered, -p.force_limit_n, p.force_limit_n))
+        added = injected if injection == "velocity_command" else (0.0, 0.0)
+        vc1, vc2 = self._velocity_command
+        z1, z2 = self._integrator_m
+        z1 = clip(z1 + self.period_s * ((vc1 + added[0]) - v1), -bound, bound)
+        z2 = clip(z2 + self.period_s * ((vc2 + added[1]) - v2), -bound, bound)
+        a1, a2 = (self._motor_geometry @ reference.acceleration).tolist()
+        added = injected if injection == "force" else (0.0, 0.0)
+        f1 = g * (pk1v * z1 + pk2v * v1) + acceleration_gain[0] * a1 + added[0]
+        f2 = g * (pk1v * z2 + pk2v * v2) + acceleration_gain[1] * a2 + added[1]
+        check_finite_pair(f1, f2)
+        self._integrator_m = [z1, z2]
+        f1, f2 = self._notch.step_values(self._torque_filter.step_values([f1, f2]))
+        f1, f2 = clip(f1, -limit, limit), clip(f2, -limit, limit)
+        check_finite_pair(f1, f2)
+        return np.array([f1, f2])

@@ -26,7 +26,12 @@ from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
-from servo_controller.laws.common import check_finite_forces, check_reference, design_warning
+from servo_controller.laws.common import (
+    check_finite_pair,
+    clip,
+    design_warning,
+    reference_values,
+)
 from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.reference import ReferenceSample
 
@@ -332,24 +337,43 @@ class SlidingModeController:
         self._feedback.configure(params.feedback_source, params.design_model.d1_m,
                                  params.design_model.d2_m)
         self._excitation = ExcitationSignal(params.excitation)
+        # What compute() needs per period, evaluated once: H A for sgn(v xi) = -1, 0, +1
+        # (the same matrix products compute() made every period), the gains as floats.
+        self._constants = (
+            design.h, tuple(design.h @ a for a in design.model_matrices), design.hb_inverse,
+            design.boundary_layer.tolist(), design.gains.tolist(),
+            params.switching == "saturation", params.force_limit_n, params.excitation.is_active)
         self.design, self.parameters = design, params
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
-        """Motor forces (2,) N, clipped to the force limit; ValueError if not finite."""
-        check_reference(reference)
-        feedback = self._feedback.update(measurement)
-        design, p = self.design, self.parameters
-        x = feedback.state
-        sliding = design.h @ (x - reference.state)
-        if p.switching == "saturation":
-            switch = np.clip(sliding / design.boundary_layer, -1.0, 1.0)
+        """Motor forces (2,) N, clipped to the force limit; ValueError if not finite.
+
+        Elementwise steps in Python floats (the same IEEE operations as the vector form);
+        the matrix products stay numpy's, whose BLAS may fuse multiply-adds.
+        """
+        (r_y, r_xi), (r_v, r_w), (r_a, r_alpha) = reference_values(reference)
+        y, v, xi, w, _, _, _, _ = self._feedback.update_values(measurement)
+        h, h_a, hb_inverse, (phi1, phi2), (k1, k2), saturation, limit, active = self._constants
+        x = np.array([y, v, xi, w])
+        sliding = h @ np.array([y - r_y, v - r_v, xi - r_xi, w - r_w])
+        s1, s2 = sliding.tolist()
+        if saturation:
+            switch1, switch2 = clip(s1 / phi1, -1.0, 1.0), clip(s2 / phi2, -1.0, 1.0)
         else:
-            switch = np.sign(sliding)
-        a = design.state_matrix(np.sign(feedback.v * feedback.xi))
-        forces = design.hb_inverse @ (design.h @ reference.state_derivative - design.h @ a @ x
-                                      - design.gains * switch)
-        if p.excitation.is_active:
-            forces = forces + self._excitation.per_motor(measurement.time_ns)
-        check_finite_forces(forces)
+            switch1, switch2 = _sign(s1), _sign(s2)
+        product = v * xi  # A(sgn(v xi)): model_matrices[sgn + 1]
+        h_ax = (h_a[2 if product > 0.0 else 0 if product < 0.0 else 1] @ x).tolist()
+        h_dx = (h @ np.array([r_v, r_a, r_w, r_alpha])).tolist()
+        f1, f2 = (hb_inverse @ np.array([h_dx[0] - h_ax[0] - k1 * switch1,
+                                         h_dx[1] - h_ax[1] - k2 * switch2])).tolist()
+        if active:
+            e1, e2 = self._excitation.per_motor(measurement.time_ns).tolist()
+            f1, f2 = f1 + e1, f2 + e2
+        check_finite_pair(f1, f2)
         self.sliding_variable = sliding
-        return np.clip(forces, -p.force_limit_n, p.force_limit_n)
+        return np.array([clip(f1, -limit, limit), clip(f2, -limit, limit)])
+
+
+def _sign(value: float) -> float:
+    """``np.sign`` of one float (0.0 for either zero, NaN for NaN)."""
+    return 1.0 if value > 0.0 else -1.0 if value < 0.0 else 0.0 if value == 0.0 else value

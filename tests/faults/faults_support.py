@@ -31,7 +31,7 @@ def node_pid(out: Path, params_file: str) -> int:
 
 
 def wait_until(predicate, timeout_s: float, what: str,
-               runner: subprocess.Popen | None = None) -> None:
+               runner: subprocess.Popen | None = None, poll_s: float = 0.05) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if runner is not None and runner.poll() is not None:
@@ -39,7 +39,7 @@ def wait_until(predicate, timeout_s: float, what: str,
                                  f"{what}: {runner.stderr.read()}")
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.05)
+        time.sleep(poll_s)
 
 
 def recorded_steps(out: Path, name: str = "fault") -> int:

@@ -1,0 +1,77 @@
+"""Each controller node, alone against scripted states, publishes exactly what its pure law
+computes for the same inputs, with the state's stamp; a gain change on the running node takes
+effect between two periods."""
+import time
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+
+from experiment_runner.trajectories import TrajectorySpec, sample
+from platform_sim import contract, messages
+from platform_sim.contract import PlatformMeasurement
+from servo_controller.registry import CONTROLLERS
+
+pytestmark = pytest.mark.graph
+
+PERIOD_S = 1e-3
+
+
+def scripted_states(count: int) -> list[PlatformMeasurement]:
+    rng = np.random.default_rng(7)
+    n = len(contract.STATE_JOINTS)
+    return [PlatformMeasurement(k * 1_000_000, rng.normal(0, 1e-4, n), rng.normal(0, 1e-3, n),
+                                rng.normal(0, 1.0, 2)) for k in range(count)]
+
+
+@pytest.mark.parametrize("controller,gain,new_value", [("pdf", "pk1v", 2400.0),
+                                                       ("smc", "k1", 60.0)])
+def test_node_publishes_what_the_law_computes(ros_graph, controller, gain, new_value):
+    spec = CONTROLLERS[controller]
+    reference = sample(TrajectorySpec(profile="cyclic", cycle_period_s=0.1, cycles=1,
+                                      start_s=0.0, settle_s=0.0), PERIOD_S)
+    commands = ros_graph.subscribe(contract.COMMAND_TOPIC, JointState, raw=True)
+    states = ros_graph.publisher(contract.STATE_TOPIC, JointState)
+    ros_graph.publish_trajectory(reference)
+    ros_graph.start_controller(controller, following_error_limit_m=0.0)  # random states
+    ros_graph.wait_for(lambda: states.get_subscription_count() >= 1, 30, "the controller")
+    script = scripted_states(40)
+
+    def answered(k: int) -> bool:
+        return any(messages.decode_command(c)[0] == script[k].time_ns for c in commands)
+
+    # Step 0 is re-sent until answered, as the plant does (the reference may still be on its
+    # way); the node answers a repeat with the same command.
+    deadline = time.monotonic() + 30
+    while not answered(0):
+        assert time.monotonic() < deadline, "no answer to the first state"
+        states.publish(messages.encode_state(script[0]))
+        time.sleep(0.1)
+    for k in range(1, 20):
+        states.publish(messages.encode_state(script[k]))
+        ros_graph.wait_for(lambda k=k: answered(k), 10, f"command {k}")
+    client = ros_graph.probe.create_client(SetParameters, f"/{spec.node_name}/set_parameters")
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(SetParameters.Request(parameters=[ParameterMsg(
+        name=gain, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                        double_value=new_value))]))
+    ros_graph.wait_for(future.done, 10, "the parameter change")
+    assert future.result().results[0].successful
+    for k in range(20, 40):
+        states.publish(messages.encode_state(script[k]))
+        ros_graph.wait_for(lambda k=k: answered(k), 10, f"command {k}")
+
+    law = spec.build(spec.params_cls(), PERIOD_S)
+    expected = []
+    for k, m in enumerate(script):
+        if k == 20:
+            law.set_parameters(spec.params_cls(**{gain: new_value}))
+        expected.append(law.compute(m, reference.sample(m.time_ns)))
+    published: dict[int, np.ndarray] = {}
+    for stamp, forces in map(messages.decode_command, commands):
+        assert np.array_equal(published.setdefault(stamp, forces), forces)  # repeats identical
+    assert sorted(published) == [m.time_ns for m in script]
+    assert np.array_equal(np.array([published[m.time_ns] for m in script]), np.array(expected))
