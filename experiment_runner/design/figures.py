@@ -39,10 +39,18 @@ def plant_response_figure(path: Path, responses: dict[str, FrequencyResponse],
         coherence.semilogx(f, estimate.coherence, ".", ms=3)
         magnitude.set_title(f"{channel}: force to scales ({estimate.unit})")
         magnitude.legend(fontsize=8)
-        phase.set_ylabel("phase (deg)")
-        coherence.set_ylabel("coherence")
-        coherence.set_ylim(0.0, 1.05)
-        coherence.set_xlabel("frequency (Hz)")
+        _label_phase_and_coherence(phase, coherence)
+    return _saved(fig, path)
+
+
+def _label_phase_and_coherence(phase, coherence) -> None:
+    phase.set_ylabel("phase (deg)")
+    coherence.set_ylabel("coherence")
+    coherence.set_ylim(0.0, 1.05)
+    coherence.set_xlabel("frequency (Hz)")
+
+
+def _saved(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -67,14 +75,8 @@ def closed_loop_figure(path: Path, responses: list[ClosedLoopResponse]) -> Path:
     magnitude.axhline(-3.0, color="grey", lw=0.5)
     magnitude.set_ylabel("gain (dB)")
     magnitude.legend(fontsize=8)
-    phase.set_ylabel("phase (deg)")
-    coherence.set_ylabel("coherence")
-    coherence.set_ylim(0.0, 1.05)
-    coherence.set_xlabel("frequency (Hz)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    _label_phase_and_coherence(phase, coherence)
+    return _saved(fig, path)
 
 
 def lowering_figure(path: Path, table: list[LoopAssessment], chosen: float) -> Path:
@@ -94,7 +96,4 @@ def lowering_figure(path: Path, table: list[LoopAssessment], chosen: float) -> P
     damping.legend(fontsize=8)
     for axis in (radius, damping):
         axis.axvline(chosen, color="green", ls=":", lw=1)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _saved(fig, path)
