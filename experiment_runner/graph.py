@@ -113,8 +113,9 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         rclpy.init(context=context, domain_id=lease.domain_id)
         processes: list[NodeProcess] = []
         node = executor = None
+        configuration = configuration_json(experiment)
         writer = BagWriter(bag_dir, compression=options.compression,
-                           custom_data={"configuration": configuration_json(experiment)})
+                           custom_data={"configuration": configuration})
         try:
             node = rclpy.create_node("experiment_runner", context=context)
             executor = SingleThreadedExecutor(context=context)
@@ -123,18 +124,19 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             progress = _Progress(experiment.name, steps, experiment.period_s,
                                  options.show_progress)
 
-            def fail(reason: str) -> None:
+            def end(reason: str = "") -> None:
+                """The run's outcome: "" once every step is recorded, else why it stopped."""
                 if not outcome.done():
                     outcome.set_result(reason)
 
-            recorder = Recorder(node, writer, period_ns, options.window_steps, fail,
-                                on_event=lambda cdr: [fail(e) for e in _diagnostic_errors(cdr)])
+            recorder = Recorder(node, writer, period_ns, options.window_steps, end,
+                                on_event=lambda cdr: [end(e) for e in _diagnostic_errors(cdr)])
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
             node.create_publisher(JointTrajectory, contract.TRAJECTORY_TOPIC, latched).publish(
                 trajectory_cdr(experiment.reference()))
             node.create_publisher(String, CONFIGURATION_TOPIC, latched).publish(
-                String(data=configuration_json(experiment)))
+                String(data=configuration))
 
             processes.append(start_node(
                 "platform_sim", "platform_sim", "plant", env, log_dir,
@@ -145,7 +147,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             processes.append(start_node(
                 "controller", package, executable, env, log_dir,
                 write_parameters_file(params_dir / "controller.yaml",
-                              experiment.controller_ros_parameters())))
+                                      experiment.controller_ros_parameters())))
 
             started = time.monotonic()
             last_change = [started, 0]
@@ -160,19 +162,20 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                     if first_step[0] is None:
                         first_step[0] = (now, done)
                 if done >= steps:
-                    outcome.set_result("") if not outcome.done() else None
+                    end()
                     return
                 for p in processes:
                     code = p.exit_code()
                     if code is not None:
-                        fail(f"{p.name} exited with code {code} at step {done}"
-                             f"{': ' + p.log_tail(2) if p.log_tail(2) else ''}")
+                        tail = p.log_tail(2)
+                        end(f"{p.name} exited with code {code} at step {done}"
+                            f"{': ' + tail if tail else ''}")
                         return
                 if done == 0 and now - started > options.startup_timeout_s:
-                    fail(f"the graph did not come up within {options.startup_timeout_s:g} s "
+                    end(f"the graph did not come up within {options.startup_timeout_s:g} s "
                          f"(no complete step 0); see {log_dir}")
                 elif done and now - last_change[0] > options.progress_timeout_s:
-                    fail(f"no progress for {options.progress_timeout_s:g} s at step {done}")
+                    end(f"no progress for {options.progress_timeout_s:g} s at step {done}")
 
             node.create_timer(0.05, watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
             try:
@@ -181,7 +184,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 while not outcome.done():
                     executor.spin_once(timeout_sec=0.1)
             except (KeyboardInterrupt, ExternalShutdownException):
-                fail(f"interrupted at step {recorder.complete_steps}")
+                end(f"interrupted at step {recorder.complete_steps}")
             reason = outcome.result()
             progress.show(recorder.complete_steps, final=True)
             done = recorder.complete_steps

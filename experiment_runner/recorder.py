@@ -81,13 +81,11 @@ class Recorder:
                  on_error: Callable[[str], None], on_event: Callable[[bytes], None]) -> None:
         self.writer = writer
         self.ledger = StepLedger(period_ns, tuple(DATA_TOPICS))
-        self.window_steps = window_steps
         self.ack_every = max(1, window_steps // 4)
         self._acked = 0
         self._on_error = on_error
         self._on_event = on_event
         self.error = ""
-        self.event_count = 0
         data_qos = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
                               reliability=ReliabilityPolicy.RELIABLE)
         latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -146,7 +144,6 @@ class Recorder:
 
     def _event_callback(self, channel: int):
         def callback(cdr: bytes) -> None:
-            self.event_count += 1
             self.writer.write(channel, cdr, leading_stamp_ns(cdr))
             self._on_event(cdr)
         return callback

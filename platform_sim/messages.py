@@ -47,10 +47,7 @@ class JointStateCodec:
 
     def __init__(self, names: tuple[str, ...], fields: tuple[str, ...], frame_id: str) -> None:
         self.names, self.fields = names, fields
-        body = bytearray(_string(frame_id))  # after the 8 stamp bytes of the body
-        body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(names))
-        for name in names:
-            body += b"\0" * (-len(body) % 4) + _string(name)
+        body = bytearray(cdr_frame_and_names(frame_id, names))  # after the 8 stamp bytes
         self._offsets = []
         for f in self.FIELDS:
             body += b"\0" * (-len(body) % 4)
@@ -61,7 +58,7 @@ class JointStateCodec:
                 body += bytes(8 * len(names))
             else:
                 body += struct.pack("<I", 0)
-        self._template = bytearray(_ENCAPSULATION + bytes(8) + body)
+        self._template = bytearray(CDR_LITTLE_ENDIAN + bytes(8) + body)
         self._fixed = [(a, b, bytes(self._template[a:b])) for a, b in self._fixed_ranges()]
         self._size = len(self._template)
 
@@ -83,7 +80,7 @@ class JointStateCodec:
 
     def decode(self, cdr: bytes) -> tuple[int, list[np.ndarray]]:
         """(stamp in ns, the filled arrays); BadMessage if the layout or a value is wrong."""
-        if len(cdr) != self._size or cdr[:4] != _ENCAPSULATION or any(
+        if len(cdr) != self._size or cdr[:4] != CDR_LITTLE_ENDIAN or any(
                 cdr[a:b] != fixed for a, b, fixed in self._fixed):
             raise BadMessage(self._describe(cdr))
         sec, nanosec = struct.unpack_from("<iI", cdr, 4)
@@ -110,7 +107,7 @@ class JointStateCodec:
         return f"unexpected frame_id {msg.header.frame_id!r} or encoding"
 
 
-_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
+CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # the encapsulation header
 
 
 def _string(text: str) -> bytes:
@@ -119,12 +116,22 @@ def _string(text: str) -> bytes:
     return struct.pack("<I", len(data)) + data
 
 
+def cdr_frame_and_names(frame_id: str, names: tuple[str, ...]) -> bytes:
+    """What follows the stamp in a message that starts with a Header and a string sequence
+    (JointState, JointTrajectory): frame_id, then the names, each 4-aligned in the body."""
+    body = bytearray(_string(frame_id))
+    body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(names))
+    for name in names:
+        body += b"\0" * (-len(body) % 4) + _string(name)
+    return bytes(body)
+
+
 STATE_CODEC = JointStateCodec(contract.STATE_JOINTS, JointStateCodec.FIELDS, contract.STATE_FRAME)
 COMMAND_CODEC = JointStateCodec(contract.MOTOR_JOINTS, ("effort",), contract.STATE_FRAME)
 
 
 def clock_cdr(time_ns: int) -> bytes:
-    return _ENCAPSULATION + struct.pack("<iI", time_ns // _NS, time_ns % _NS)
+    return CDR_LITTLE_ENDIAN + struct.pack("<iI", time_ns // _NS, time_ns % _NS)
 
 
 def encode_state(m: PlatformMeasurement) -> bytes:

@@ -41,9 +41,8 @@ class PlantNode(Node):
         self.last_reason = ""
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._waiting_since = time.monotonic()
-        self._last_handshake = 0.0
         self._loop_started = self._loop_wall_s = 0.0  # wall time of steps 1..last, for users
-        self._saturated_steps = np.zeros(2, dtype=int)
+        self._saturated_steps = [0, 0]  # per motor: consecutive periods at the force limit
 
         qos = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE)
@@ -167,14 +166,18 @@ class PlantNode(Node):
     def _watch_saturation(self) -> None:
         """The drives' overload alarm: a motor at its limit for saturation_alarm_s."""
         limit_s = self.config.loop.saturation_alarm_s
-        limit_n = self.config.drive.force_limit_n
-        at_limit = np.abs(self.measurement.applied_force_n) >= 0.999 * limit_n
-        self._saturated_steps = np.where(at_limit, self._saturated_steps + 1, 0)
-        held_s = float(self._saturated_steps.max()) * self.config.loop.period_s
-        if limit_s and held_s >= limit_s:
-            motor = int(np.argmax(self._saturated_steps)) + 1
+        if not limit_s:
+            return
+        at_limit_n = 0.999 * self.config.drive.force_limit_n
+        self._saturated_steps = [n + 1 if abs(f) >= at_limit_n else 0 for n, f in
+                                 zip(self._saturated_steps, self.measurement.applied_force_n,
+                                     strict=True)]
+        held = max(self._saturated_steps)
+        if held * self.config.loop.period_s >= limit_s:
+            motor = self._saturated_steps.index(held) + 1
             self._raise_alarm(f"force saturation: motor {motor} at its "
-                              f"{self.config.drive.force_limit_n:g} N limit for {held_s:g} s")
+                              f"{self.config.drive.force_limit_n:g} N limit for "
+                              f"{held * self.config.loop.period_s:g} s")
 
     def _on_ack(self, msg: UInt64) -> None:
         self.protocol.acknowledge(msg.data)
@@ -217,7 +220,7 @@ class PlantNode(Node):
     def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
         cleared, self.alarm = self.alarm, ""
         self.servo_enabled = True
-        self._saturated_steps[:] = 0
+        self._saturated_steps = [0, 0]
         self._waiting_since = time.monotonic()
         response.success = True
         response.message = f"cleared: {cleared}" if cleared else "no alarm"

@@ -49,6 +49,8 @@ class ControllerNode(Node):
             description="servo alarm (FANUC excess error): travel error beyond this stops the "
                         "motion (zero force) until ~/reset_alarm; 0 = off [m]",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
+        self._following_error_limit_m = self.get_parameter("following_error_limit_m").value
+        self._stale_state_timeout_s = self.get_parameter("stale_state_timeout_s").value
         self.params = ParameterSet(self, spec.params_cls)
         self.law = spec.build(self.params.value, self.get_parameter("period_s").value)
         self._pending_params = None
@@ -83,8 +85,14 @@ class ControllerNode(Node):
 
     def _on_set_parameters(self, params: list[Parameter]):
         result, value = self.params.validate_change(params)
-        if result.successful and value is not None:
-            self._pending_params = value  # applied before the next control period
+        if result.successful:
+            if value is not None:
+                self._pending_params = value  # applied before the next control period
+            for p in params:  # read here, not per step: get_parameter is costly in the loop
+                if p.name == "following_error_limit_m":
+                    self._following_error_limit_m = p.value
+                elif p.name == "stale_state_timeout_s":
+                    self._stale_state_timeout_s = p.value
         return result
 
     def _on_trajectory(self, cdr: bytes) -> None:
@@ -131,13 +139,11 @@ class ControllerNode(Node):
         reference = self.trajectory.sample(stamp_ns)
         try:
             forces = self.law.compute(measurement, reference)
-            command = messages.encode_command(stamp_ns, forces)
+            self._check_alarms(measurement, reference)
+            command = messages.encode_command(stamp_ns, np.zeros(2) if self.alarm else forces)
         except ValueError as exc:
             self._reject("non_finite_output", str(exc))
             return
-        self._check_alarms(measurement, reference)
-        if self.alarm:
-            command = messages.encode_command(stamp_ns, np.zeros(2))
         self.command_pub.publish(command)
         self._last_stamp_ns, self._last_command = stamp_ns, command
         self.counts["commands"] += 1
@@ -145,7 +151,7 @@ class ControllerNode(Node):
     def _check_alarms(self, measurement, reference) -> None:
         if self.alarm:
             return
-        limit = self.get_parameter("following_error_limit_m").value
+        limit = self._following_error_limit_m
         error = float(reference.position[0] - measurement.position[contract.Y])
         law_alarms = sorted(getattr(self.law, "alarms", ()))
         if limit and abs(error) > limit:
@@ -168,11 +174,10 @@ class ControllerNode(Node):
         now = time.monotonic()
         blocked = now - self._last_stale_check > 0.5  # this node was busy: states may be queued
         self._last_stale_check = now
-        timeout = self.get_parameter("stale_state_timeout_s").value
+        timeout = self._stale_state_timeout_s
         if blocked or self._last_state_wall is None:
             return
-        if (not self._stale
-                and time.monotonic() - self._last_state_wall > timeout):
+        if not self._stale and now - self._last_state_wall > timeout:
             self._stale = True
             self.get_logger().error(f"stale state: none for {timeout:g} s; publishing nothing")
             self._publish_diagnostics()

@@ -6,7 +6,7 @@ from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory
 
 from platform_sim import contract
-from platform_sim.messages import BadMessage, to_ns
+from platform_sim.messages import CDR_LITTLE_ENDIAN, BadMessage, cdr_frame_and_names, to_ns
 from servo_controller.reference import SampledTrajectory
 
 _NS = 1_000_000_000
@@ -40,10 +40,7 @@ def trajectory_from_message(msg: JointTrajectory) -> SampledTrajectory:
 # A 60 s reference at 1 ms has 60 001 points: rclpy needs about 5 s to build, convert and
 # parse it as Python objects, which would block a node's executor; here it is array copies.
 
-_ENCAPSULATION = b"\x00\x01\x00\x00"
-
-
-def _point_dtype(body_offset: int, joints: int) -> tuple[np.dtype, int]:
+def _point_dtype(body_offset: int, joints: int) -> np.dtype:
     """Layout of one JointTrajectoryPoint (positions, velocities, accelerations filled with
     ``joints`` values, effort empty) starting at ``body_offset``: CDR aligns each double array
     to 8 and each count to 4, counted from the start of the body."""
@@ -58,28 +55,22 @@ def _point_dtype(body_offset: int, joints: int) -> tuple[np.dtype, int]:
     names += ["effort_count", "sec", "nanosec"]
     formats += ["<u4", "<i4", "<u4"]
     offsets += [o - body_offset, o + 4 - body_offset, o + 8 - body_offset]
-    size = o + 12 - body_offset
     return np.dtype({"names": names, "formats": formats, "offsets": offsets,
-                     "itemsize": size}), size
+                     "itemsize": o + 12 - body_offset})
 
 
 def _head(start_ns: int) -> bytes:
-    body = bytearray(struct.pack("<iI", start_ns // _NS, start_ns % _NS))
-    frame = contract.STATE_FRAME.encode() + b"\0"
-    body += struct.pack("<I", len(frame)) + frame
-    body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(contract.REFERENCE_JOINTS))
-    for name in contract.REFERENCE_JOINTS:
-        data = name.encode() + b"\0"
-        body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(data)) + data
-    return bytes(body + b"\0" * (-len(body) % 4))
+    body = struct.pack("<iI", start_ns // _NS, start_ns % _NS) + cdr_frame_and_names(
+        contract.STATE_FRAME, contract.REFERENCE_JOINTS)
+    return body + b"\0" * (-len(body) % 4)
 
 
 def trajectory_cdr(trajectory: SampledTrajectory, start_ns: int = 0) -> bytes:
     """The reference as the CDR bytes of a JointTrajectory (every point a sample)."""
     head = _head(start_ns) + struct.pack("<I", len(trajectory.time_ns))
     joints = len(contract.REFERENCE_JOINTS)
-    first, first_size = _point_dtype(len(head), joints)
-    rest, _ = _point_dtype(len(head) + first_size, joints)
+    first = _point_dtype(len(head), joints)
+    rest = _point_dtype(len(head) + first.itemsize, joints)
     out = [np.zeros(1, first), np.zeros(len(trajectory.time_ns) - 1, rest)]
     offset_ns = trajectory.time_ns - start_ns
     for array, index in ((out[0], slice(0, 1)), (out[1], slice(1, None))):
@@ -90,7 +81,7 @@ def trajectory_cdr(trajectory: SampledTrajectory, start_ns: int = 0) -> bytes:
             array[field] = values[index]
         array["sec"] = offset_ns[index] // _NS
         array["nanosec"] = offset_ns[index] % _NS
-    return _ENCAPSULATION + head + out[0].tobytes() + out[1].tobytes()
+    return CDR_LITTLE_ENDIAN + head + out[0].tobytes() + out[1].tobytes()
 
 
 def trajectory_from_cdr(cdr: bytes) -> SampledTrajectory:
@@ -104,12 +95,12 @@ def trajectory_from_cdr(cdr: bytes) -> SampledTrajectory:
     body = cdr[4:]
     count = struct.unpack_from("<I", body, len(head))[0] if len(body) >= len(head) + 4 else 0
     joints = len(contract.REFERENCE_JOINTS)
-    if count and cdr[:4] == _ENCAPSULATION and body.startswith(head):
-        first, first_size = _point_dtype(len(head) + 4, joints)
-        rest, _ = _point_dtype(len(head) + 4 + first_size, joints)
-        if len(body) == len(head) + 4 + first_size + (count - 1) * rest.itemsize:
+    if count and cdr[:4] == CDR_LITTLE_ENDIAN and body.startswith(head):
+        first = _point_dtype(len(head) + 4, joints)
+        rest = _point_dtype(len(head) + 4 + first.itemsize, joints)
+        if len(body) == len(head) + 4 + first.itemsize + (count - 1) * rest.itemsize:
             points = [np.frombuffer(body, first, 1, len(head) + 4),
-                      np.frombuffer(body, rest, count - 1, len(head) + 4 + first_size)]
+                      np.frombuffer(body, rest, count - 1, len(head) + 4 + first.itemsize)]
             if all(np.all(p[f"{f}_count"] == joints) and np.all(p["effort_count"] == 0)
                    for p in points for f in ("positions", "velocities", "accelerations")):
                 def column(name):

@@ -58,12 +58,11 @@ def test_plant_rejects_bad_commands_and_integrates_only_good_ones(ros_graph):
         commands.publish(good)
     ros_graph.wait_for(lambda: any(messages.decode_state(s).time_ns == 1_000_000
                                    for s in states), 30, "step 1")
-    # The plant's reader keeps the last 10 (keep-last): what a burst delivers beyond that is
-    # dropped by DDS; what arrives is applied once and the rest counted as repeats.
-    ros_graph.wait_for(lambda: int(latest_values(diagnostics, "platform_sim").get(
-        "duplicate_stamp", 0)) >= 9, 30, "the repeats to be counted")
+    # Both ends keep 1010 samples (contract.PER_STEP_HISTORY_DEPTH): the whole burst arrives,
+    # is applied once, and the other 19 are counted as repeats.
+    ros_graph.wait_for(lambda: latest_values(diagnostics, "platform_sim").get(
+        "duplicate_stamp") == "19", 30, "the repeats to be counted")
     values = latest_values(diagnostics, "platform_sim")
-    assert int(values["duplicate_stamp"]) <= 19
     assert values["applied_commands"] == "1" and values["step"] == "1"
     assert values["_level"] == 1  # WARN: rejected input, still running
 
