@@ -282,7 +282,8 @@ def mcap_overview(path: Path) -> McapOverview:
                                 dict(stats.channel_message_counts),
                                 stats.message_start_time if counted else None,
                                 stats.message_end_time if counted else None)
-    schemas, channels, counts, times = {}, {}, {}, []
+    schemas, channels, counts = {}, {}, {}
+    start = end = None  # running bounds: a torn file's overview costs no memory per message
     for record, _ in IntactRecords(path):
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -290,9 +291,10 @@ def mcap_overview(path: Path) -> McapOverview:
             channels[record.id] = record
         elif isinstance(record, Message):
             counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-            times.append(record.log_time)
-    return McapOverview(path, complete, schemas, channels, counts,
-                        min(times, default=None), max(times, default=None))
+            t = record.log_time
+            start = t if start is None or t < start else start
+            end = t if end is None or t > end else end
+    return McapOverview(path, complete, schemas, channels, counts, start, end)
 
 
 def bag_info(folder: Path | str) -> dict:
