@@ -1,29 +1,35 @@
 """One experiment through the real node graph: start, step in lockstep, record, stop.
 
-The runner leases a private ROS domain (localhost-only discovery), starts the plant and the
-controller as separate processes exactly as ``ros2 run`` would, publishes the reference and the
-configuration (latched), records every step into a bag, and stops everything by PID. Any fault
-(a process that dies, an ERROR diagnostic, a gap, no progress) ends the run with the bag closed
-and complete up to the fault, and a one-line reason.
+The runner leases a private ROS domain (localhost-only discovery), starts the controller as a
+separate process exactly as ``ros2 run`` would, and hosts the plant node and the recorder in its
+own process, as a component container would: the recorder takes the per-step bytes from the
+plant's tap, so recording adds no DDS traffic to the loop (see experiment_runner.recorder). It
+publishes the reference and the configuration (latched), records every step into a bag, and
+stops the controller by PID. Any fault (a controller that exits, an ERROR diagnostic, a gap, a
+failing callback, no progress) ends the run with the bag closed and complete up to the fault,
+and a one-line reason.
 """
 import dataclasses
 import resource
 import sys
 import tempfile
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.logging import LoggingSeverity, set_logger_level
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
+from experiment_runner.bag.reader import CONFIGURATION_TOPIC
 from experiment_runner.bag.writer import BagWriter
 from experiment_runner.experiment import Experiment, configuration_json
 from experiment_runner.processes import (
@@ -35,14 +41,16 @@ from experiment_runner.processes import (
     stop_all,
     write_parameters_file,
 )
-from experiment_runner.recorder import CONFIGURATION_TOPIC, Recorder
+from experiment_runner.recorder import Recorder
 from platform_sim import contract
+from platform_sim.plant_node import PlantNode, StepTap
 from servo_controller.messages import trajectory_cdr
+
+HOST_PROCESS = "experiment_runner+platform_sim"  # the runner's process, hosting the plant
 
 
 @dataclass(frozen=True)
 class RunOptions:
-    window_steps: int = 200  # flow control: steps the plant may run ahead of the recorder
     startup_timeout_s: float = 60.0  # until step 0 is complete in the bag
     progress_timeout_s: float = 10.0  # without a new complete step, once running
     compression: str = "zstd"
@@ -54,8 +62,8 @@ class RunOptions:
 class RunResult:
     bag: Path
     steps: int
-    wall_s: float  # from the start of the processes to the last step
-    loop_s: float  # from the first complete step to the last: the steady loop
+    wall_s: float  # from the graph being up (controller started, plant built) to the last step
+    loop_s: float  # the plant's own wall time of steps 1..last: the steady loop
     log_dir: Path
     peak_rss_mb: dict  # process name -> peak resident memory (VmHWM), runner included
 
@@ -98,8 +106,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
     and complete up to that point either way.
     """
     steps = experiment.steps
-    loop = dataclasses.replace(experiment.plant.loop, max_steps=steps,
-                               recorder_window_steps=options.window_steps)
+    loop = dataclasses.replace(experiment.plant.loop, max_steps=steps)
     experiment = experiment.with_changes(plant=dataclasses.replace(experiment.plant, loop=loop))
     if bag_dir.exists():
         raise GraphError(f"{bag_dir}: exists already; refusing to overwrite a bag")
@@ -112,12 +119,13 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=lease.domain_id)
         processes: list[NodeProcess] = []
-        node = executor = None
+        node = plant = executor = None
         configuration = configuration_json(experiment)
         writer = BagWriter(bag_dir, compression=options.compression,
                            custom_data={"configuration": configuration})
         try:
-            node = rclpy.create_node("experiment_runner", context=context)
+            node = rclpy.create_node("experiment_runner", context=context,
+                                     start_parameter_services=False)
             executor = SingleThreadedExecutor(context=context)
             executor.add_node(node)
             outcome: Future = Future()
@@ -129,18 +137,12 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 if not outcome.done():
                     outcome.set_result(reason)
 
-            recorder = Recorder(node, writer, period_ns, options.window_steps, end,
+            recorder = Recorder(node, writer, period_ns, end,
                                 on_event=lambda cdr: [end(e) for e in _diagnostic_errors(cdr)])
-            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            node.create_publisher(JointTrajectory, contract.TRAJECTORY_TOPIC, latched).publish(
-                trajectory_cdr(experiment.reference()))
-            node.create_publisher(String, CONFIGURATION_TOPIC, latched).publish(
-                String(data=configuration))
-
-            processes.append(start_node(
-                "platform_sim", "platform_sim", "plant", env, log_dir,
-                write_parameters_file(params_dir / "plant.yaml", experiment.plant_parameters())))
+            recorder.publish_latched(contract.TRAJECTORY_TOPIC, JointTrajectory,
+                                     trajectory_cdr(experiment.reference()))
+            recorder.publish_latched(CONFIGURATION_TOPIC, String,
+                                     serialize_message(String(data=configuration)))
             package, executable = ((experiment.spec.package, experiment.spec.executable)
                                    if experiment.spec else
                                    (experiment.external_package, experiment.external_executable))
@@ -148,10 +150,12 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 "controller", package, executable, env, log_dir,
                 write_parameters_file(params_dir / "controller.yaml",
                                       experiment.controller_ros_parameters())))
+            plant = _hosted_plant(context, recorder.record_step, write_parameters_file(
+                params_dir / "plant.yaml", experiment.plant_parameters()))
+            executor.add_node(plant)
 
             started = time.monotonic()
             last_change = [started, 0]
-            first_step = [None]
 
             def watch() -> None:
                 done = recorder.complete_steps
@@ -159,8 +163,6 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 now = time.monotonic()
                 if done != last_change[1]:
                     last_change[:] = [now, done]
-                    if first_step[0] is None:
-                        first_step[0] = (now, done)
                 if done >= steps:
                     end()
                     return
@@ -181,34 +183,52 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             try:
                 # Not spin_until_future_complete: in rclpy 7.1 it adds a done callback to the
                 # future on every callback it runs, so the runner's memory grew ~200 B a step.
+                # No timeout either: with one, every wait builds a timer of its own (a tenth
+                # of a step's cost); the watch timer wakes the loop often enough.
                 while not outcome.done():
-                    executor.spin_once(timeout_sec=0.1)
+                    executor.spin_once()
             except (KeyboardInterrupt, ExternalShutdownException):
                 end(f"interrupted at step {recorder.complete_steps}")
+            except Exception as exc:  # a failing callback (plant, recorder, disk)
+                trace = log_dir / "experiment_runner.traceback"
+                trace.write_text(traceback.format_exc())
+                end(f"{type(exc).__name__} at step {recorder.complete_steps}: {exc} "
+                    f"(traceback in {trace})")
+            finished = time.monotonic()
             reason = outcome.result()
             progress.show(recorder.complete_steps, final=True)
             done = recorder.complete_steps
+            loop_wall_s = plant.loop_wall_s
         finally:
             writer.close()
             peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
-            peak_rss_mb["experiment_runner"] = _own_peak_rss_mb()
+            peak_rss_mb[HOST_PROCESS] = _own_peak_rss_mb()
             stop_all(processes)
             # Destroy the runner's entities now, not when the collector gets to them: its
-            # latched reference, configuration and acks would reach the next run leasing
-            # this domain.
+            # latched reference and configuration, and a plant still re-sending its state,
+            # would reach the next run leasing this domain.
             if executor is not None:
                 executor.shutdown()
-            if node is not None:
-                node.destroy_node()
+            for hosted in (plant, node):
+                if hosted is not None:
+                    hosted.destroy_node()
             rclpy.try_shutdown(context=context)
     if reason:
         raise GraphError(f"{experiment.name}: {reason} (bag closed with {done} steps: "
                          f"{bag_dir})")
-    finished = time.monotonic()
-    first_time, first_done = first_step[0]
-    return RunResult(bag_dir, done, finished - started,
-                     (finished - first_time) * (done - 1) / max(done - first_done, 1), log_dir,
-                     peak_rss_mb)
+    return RunResult(bag_dir, done, finished - started, loop_wall_s, log_dir, peak_rss_mb)
+
+
+def _hosted_plant(context: rclpy.Context, tap: StepTap, parameters_file: Path) -> PlantNode:
+    """The plant node in the runner's process, configured from the same file ``ros2 run``
+    would get. Its INFO lines would interleave with the runner's progress, so only its
+    warnings and errors are printed (an alarm is also the run's reason)."""
+    set_logger_level("platform_sim", LoggingSeverity.WARN)
+    try:
+        return PlantNode(tap=tap, context=context,
+                         cli_args=["--ros-args", "--params-file", str(parameters_file)])
+    except (ValueError, ParameterException) as exc:
+        raise GraphError(f"platform_sim: invalid configuration: {exc}") from exc
 
 
 def _own_peak_rss_mb() -> float:

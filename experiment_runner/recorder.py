@@ -1,31 +1,33 @@
 """Recording the graph into a rosbag2 MCAP bag: the exact CDR bytes that crossed DDS.
 
-Subscriptions are raw (no decoding on the hot path). Each data topic carries one message per
-step, stamped with the step's simulated time, which is also the bag's log time, so a player
+The recorder lives in the process that hosts the plant. The per-step topics reach it through the
+plant's tap: the bytes the plant publishes on /clock and the state, and the command bytes it
+received and applied. So the loop carries no second reader of any per-step topic, and recording
+costs the loop a few microseconds of writing per step instead of a DDS delivery. Each per-step
+message is stamped with its step's simulated time, which is also the bag's log time, so a player
 paces the bag right. The ledger checks every step arrives on every data topic exactly once:
-repeats (the plant re-sends step 0 at start-up) are dropped, a gap is an error. The recorder
-acknowledges complete steps on /experiment/recorder_ack; the plant never runs more than its
-window ahead of that, so nothing is lost however slow the disk is.
+repeats (after an alarm reset the plant re-sends the current step) are dropped, a gap is an
+error. The runner's own latched messages are recorded as it publishes them, /diagnostics (low
+rate, from every node) through a raw subscription. The recorder's own entities have no QoS-event
+handlers: each would be a waitable the executor walks on every step of the plant it shares the
+process with (the other side of a QoS mismatch still reports it).
 """
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String, UInt64
-from trajectory_msgs.msg import JointTrajectory
 
 from experiment_runner.bag.writer import BagWriter
 from platform_sim import contract
 
-CONFIGURATION_TOPIC = "/experiment/configuration"
 DATA_TOPICS = {contract.CLOCK_TOPIC: Clock, contract.STATE_TOPIC: JointState,
                contract.COMMAND_TOPIC: JointState}
-LATCHED_TOPICS = {contract.TRAJECTORY_TOPIC: JointTrajectory, CONFIGURATION_TOPIC: String}
 EVENT_TOPICS = {contract.DIAGNOSTICS_TOPIC: DiagnosticArray}
 
 
@@ -75,72 +77,50 @@ class StepLedger:
 
 
 class Recorder:
-    """Raw subscriptions of ``node`` on the graph's topics, written into ``writer``."""
+    """The bag of one run, fed by the plant's tap, the runner's publications and /diagnostics."""
 
-    def __init__(self, node: Node, writer: BagWriter, period_ns: int, window_steps: int,
+    def __init__(self, node: Node, writer: BagWriter, period_ns: int,
                  on_error: Callable[[str], None], on_event: Callable[[bytes], None]) -> None:
-        self.writer = writer
+        self.node, self.writer = node, writer
         self.ledger = StepLedger(period_ns, tuple(DATA_TOPICS))
-        self.ack_every = max(1, window_steps // 4)
-        self._acked = 0
         self._on_error = on_error
         self._on_event = on_event
         self.error = ""
-        data_qos = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
-                              reliability=ReliabilityPolicy.RELIABLE)
-        latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        event_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        # Latched: an acknowledgement sent before the plant's subscription matched still
-        # arrives, so the handshake cannot deadlock on a lost first ack.
-        self.ack_pub = node.create_publisher(UInt64, contract.RECORDER_ACK_TOPIC, latched_qos)
-        for topic, msg_type in DATA_TOPICS.items():
-            channel = writer.add_topic(topic, type_name(msg_type),
-                                       {"depth": contract.PER_STEP_HISTORY_DEPTH})
-            node.create_subscription(msg_type, topic, self._data_callback(topic, channel),
-                                     data_qos, raw=True)
-        for topic, msg_type in LATCHED_TOPICS.items():
-            channel = writer.add_topic(topic, type_name(msg_type), "transient_local")
-            node.create_subscription(msg_type, topic, self._latched_callback(channel),
-                                     latched_qos, raw=True)
+        self._channels = {topic: writer.add_topic(topic, type_name(msg_type),
+                                                  {"depth": contract.PER_STEP_HISTORY_DEPTH})
+                          for topic, msg_type in DATA_TOPICS.items()}
         for topic, msg_type in EVENT_TOPICS.items():
             channel = writer.add_topic(topic, type_name(msg_type), "reliable")
             node.create_subscription(msg_type, topic, self._event_callback(channel),
-                                     event_qos, raw=True)
+                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+                                     raw=True, event_callbacks=SubscriptionEventCallbacks(
+                                         use_default_callbacks=False))
 
     @property
     def complete_steps(self) -> int:
         return self.ledger.complete_steps
 
-    def _data_callback(self, topic: str, channel: int):
-        ledger, write = self.ledger, self.writer.write
+    def record_step(self, topic: str, cdr: bytes, stamp_ns: int) -> None:
+        """The plant's tap: one per-step message, written unless it repeats a step."""
+        if self.error:
+            return
+        try:
+            fresh = self.ledger.offer(topic, stamp_ns)
+        except GapError as exc:
+            self.error = str(exc)
+            self._on_error(self.error)
+            return
+        if fresh:
+            self.writer.write(self._channels[topic], cdr, stamp_ns)
 
-        def callback(cdr: bytes) -> None:
-            if self.error:
-                return
-            stamp_ns = leading_stamp_ns(cdr)
-            try:
-                fresh = ledger.offer(topic, stamp_ns)
-            except GapError as exc:
-                self.error = str(exc)
-                self._on_error(self.error)
-                return
-            if fresh:
-                write(channel, cdr, stamp_ns)
-                if ledger.complete_steps >= self._acked + self.ack_every or self._acked == 0:
-                    self.acknowledge()
-        return callback
-
-    def acknowledge(self) -> None:
-        done = self.ledger.complete_steps
-        if done > self._acked:
-            self._acked = done
-            self.ack_pub.publish(UInt64(data=done))
-
-    def _latched_callback(self, channel: int):
-        def callback(cdr: bytes) -> None:
-            self.writer.write(channel, cdr, 0)
-        return callback
+    def publish_latched(self, topic: str, msg_type: type, cdr: bytes) -> None:
+        """Publish ``cdr`` on ``topic`` (reliable, transient local) and record those bytes."""
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
+            use_default_callbacks=False)).publish(cdr)
+        self.writer.write(self.writer.add_topic(topic, type_name(msg_type), "transient_local"),
+                          cdr, 0)
 
     def _event_callback(self, channel: int):
         def callback(cdr: bytes) -> None:

@@ -20,11 +20,10 @@ from pathlib import Path
 
 import yaml
 
-from experiment_runner.bag.reader import iter_messages
+from experiment_runner.bag.reader import CONFIGURATION_TOPIC, iter_messages
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import GraphError
-from experiment_runner.recorder import CONFIGURATION_TOPIC
 
 
 def _assign(data: dict, dotted: str, text: str) -> None:
@@ -72,8 +71,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override one setting, e.g. plant.drive.force_limit_n=200")
     p.add_argument("--output", default="results/runs", help="folder for bags/ and logs/")
-    p.add_argument("--window-steps", type=int, default=RunOptions.window_steps,
-                   help="flow control window between the plant and the recorder")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--print-config", action="store_true",
@@ -97,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(experiment.to_dict(), indent=2, sort_keys=True))
         return 0
     output = Path(args.output)
-    options = RunOptions(window_steps=args.window_steps, compression=args.compression,
+    options = RunOptions(compression=args.compression,
                          show_progress=not args.quiet)
     try:
         result = run_experiment(experiment, output / "bags" / experiment.name,

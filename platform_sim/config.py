@@ -6,7 +6,6 @@ in-process run of one configuration are the same computation.
 """
 from dataclasses import dataclass, field
 
-from platform_sim.contract import MAX_RECORDER_WINDOW_STEPS
 from platform_sim.machine import EmulatedMachine
 from platform_sim.model.disturbances import Disturbances
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
@@ -33,12 +32,8 @@ class LoopConfig:
         "disabled with an alarm", "",
         1, 1000))
     handshake_interval_s: float = field(default=0.1, metadata=spec(
-        "start-up: the first state is re-sent at this wall-clock interval until the loop "
-        "(and the recorder, if any) has answered it", "s", 0.001, 10.0))
-    recorder_window_steps: int = field(default=0, metadata=spec(
-        "flow control: at most this many steps ahead of what the recorder acknowledged on "
-        "/experiment/recorder_ack; 0 = no recorder, do not wait", "", 0,
-        MAX_RECORDER_WINDOW_STEPS, read_only=True))
+        "start-up: the first state is re-sent at this wall-clock interval until the "
+        "controller has answered it", "s", 0.001, 10.0))
     saturation_alarm_s: float = field(default=2.0, metadata=spec(
         "servo alarm: a motor held at its force limit this long (simulated time) disables the "
         "drives; 0 = off. A limit cycle that only touches the limit is a result, not an alarm",

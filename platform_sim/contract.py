@@ -13,16 +13,15 @@ CLOCK_TOPIC = "/clock"
 STATE_TOPIC = "/platform/state"
 COMMAND_TOPIC = "/servo/command"
 TRAJECTORY_TOPIC = "/experiment/trajectory"
-RECORDER_ACK_TOPIC = "/experiment/recorder_ack"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
 STATE_FRAME = "platform_base"
 
-# Flow control with a recorder: the plant runs at most the window ahead of the recorder's
-# acknowledgement, so every publisher of a per-step topic must keep at least that many samples
-# for a lagging reliable reader (keep-last history overwrites what was not yet delivered).
-MAX_RECORDER_WINDOW_STEPS = 1000
-PER_STEP_HISTORY_DEPTH = MAX_RECORDER_WINDOW_STEPS + 10
+# Every publisher of a per-step topic keeps this many samples: in lockstep the loop's own
+# readers are never more than one step behind, but a reader outside the loop (ros2 bag record,
+# a Foxglove bridge) that lags gets a second of steps of slack before keep-last history
+# overwrites what it was not yet delivered.
+PER_STEP_HISTORY_DEPTH = 1000
 
 # /platform/state, sensor_msgs/JointState: position (m or rad), velocity (m/s or rad/s),
 # effort: the applied (limited, lagged) motor force in N at the two scale entries, 0 elsewhere.

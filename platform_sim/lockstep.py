@@ -1,12 +1,9 @@
 """The plant's side of the lockstep protocol, without ROS.
 
 Step k means: the plant has published its state at t_k = k T and awaits the command stamped t_k.
-When it arrives the plant advances to t_{k+1}. With a recorder, the plant publishes the state of
-step k only while k < acked + window, where ``acked`` is the number of leading steps the recorder
-holds completely; so a slow recorder slows the loop instead of losing messages. Before the
-recorder (or, without one, the controller) has answered step 0, step 0 is re-sent: messages
-published before a subscriber matched are lost, and this makes start-up independent of the order
-in which processes come up. Receivers drop repeats by stamp.
+When it arrives the plant advances to t_{k+1}. Until the controller has answered step 0, step 0
+is re-sent: messages published before a subscriber matched are lost, and this makes start-up
+independent of the order in which processes come up. Receivers drop repeats by stamp.
 """
 from collections import Counter
 from dataclasses import dataclass, field
@@ -15,10 +12,8 @@ from dataclasses import dataclass, field
 @dataclass
 class LockstepProtocol:
     period_ns: int
-    window_steps: int = 0  # 0: no recorder to wait for
     max_steps: int = 0  # 0: unbounded
     step: int = 0  # the step whose command is awaited (or whose state awaits publishing)
-    acked_steps: int = 0
     published_step: int = -1
     finished: bool = False
     counts: Counter = field(default_factory=Counter)
@@ -29,26 +24,16 @@ class LockstepProtocol:
 
     @property
     def in_handshake(self) -> bool:
-        """True while step 0 must still be re-sent: until the plant has its command (the
-        recorder may have got it first: discovery is not symmetric) and, with a recorder,
-        until the recorder holds step 0 complete."""
-        if self.step == 0:
-            return True
-        return bool(self.window_steps) and self.acked_steps < 1
+        """True while step 0 must still be re-sent: until the plant has its command."""
+        return self.step == 0
 
     @property
     def awaiting_command(self) -> bool:
         return not self.finished and self.published_step == self.step
 
     def may_publish(self) -> bool:
-        """Whether the current step's state may go out now (flow control)."""
-        if self.finished or self.published_step == self.step:
-            return False
-        if not self.window_steps:
-            return True
-        if self.step > 0 and self.in_handshake:
-            return False  # the recorder may have missed step 0: it must confirm it first
-        return self.step < self.acked_steps + self.window_steps
+        """Whether the current step's state is still to go out."""
+        return not self.finished and self.published_step != self.step
 
     def resend_current(self) -> None:
         """Allow the current step's state out again (after an alarm swallowed its answer)."""
@@ -72,6 +57,3 @@ class LockstepProtocol:
         self.step += 1
         if self.max_steps and self.step >= self.max_steps:
             self.finished = True
-
-    def acknowledge(self, steps: int) -> None:
-        self.acked_steps = max(self.acked_steps, steps)

@@ -4,57 +4,66 @@ Publishes /clock and /platform/state once per control period and advances when t
 stamped with that state's time arrives on /servo/command (see platform_sim.lockstep). Drive
 states (servo on/off, emergency stop, alarm reset) are services; the drive state, alarms and the
 counts of rejected commands are on /diagnostics.
+
+A process that hosts the node (the experiment runner does, to record) may pass a ``tap``: it is
+handed the exact CDR bytes of every step's /clock and state as they are published and of every
+command as it is applied, so a recorder in the same process needs no second DDS reader of the
+per-step topics.
 """
 import time
+from collections.abc import Callable
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
 from std_srvs.srv import SetBool, Trigger
 
 from platform_sim import contract, messages
 from platform_sim.config import PlantConfig
 from platform_sim.lockstep import LockstepProtocol
+from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS, PER_STEP_QOS
 from platform_sim.machine import PlantFault
 from platform_sim.node_main import spin_node
 from platform_sim.ros_parameters import ParameterSet
 
 HARDWARE_ID = "emulated_platform"
 
+# (topic, CDR bytes, stamp in ns): called once per step and per-step topic, repeats possible.
+StepTap = Callable[[str, bytes, int], None]
+
+
+def _no_tap(topic: str, cdr: bytes, stamp_ns: int) -> None:
+    """The tap of a plant nobody records in-process."""
+
 
 class PlantNode(Node):
-    def __init__(self) -> None:
-        super().__init__("platform_sim")
+    def __init__(self, tap: StepTap = _no_tap, **node_options) -> None:
+        super().__init__("platform_sim", **node_options)
+        self._tap = tap
         self.params = ParameterSet(self, PlantConfig)
         self.config: PlantConfig = self.params.value
         loop = self.config.loop
         self.machine = self.config.build_machine()
         self.measurement = self.machine.reset(self.config.initial_position)
-        self.protocol = LockstepProtocol(self.machine.period_ns, loop.recorder_window_steps,
-                                         loop.max_steps)
+        self.protocol = LockstepProtocol(self.machine.period_ns, loop.max_steps)
         self.servo_enabled = True
         self.alarm = ""  # non-empty: the drives are disabled until reset
         self.last_reason = ""
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._waiting_since = time.monotonic()
-        self._loop_started = self._loop_wall_s = 0.0  # wall time of steps 1..last, for users
+        self._loop_started = self.loop_wall_s = 0.0  # wall time of steps 1..last (the steady loop)
         self._saturated_steps = [0, 0]  # per motor: consecutive periods at the force limit
 
-        qos = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, qos)
-        self.state_pub = self.create_publisher(JointState, contract.STATE_TOPIC, qos)
+        self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, PER_STEP_QOS,
+                                               event_callbacks=NO_PUBLISHER_EVENTS)
+        self.state_pub = self.create_publisher(JointState, contract.STATE_TOPIC, PER_STEP_QOS,
+                                               event_callbacks=NO_PUBLISHER_EVENTS)
         self.diag_pub = self.create_publisher(messages.DiagnosticArray,
                                               contract.DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(JointState, contract.COMMAND_TOPIC, self._on_command, qos,
-                                 raw=True)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(UInt64, contract.RECORDER_ACK_TOPIC, self._on_ack, latched)
+        self.create_subscription(JointState, contract.COMMAND_TOPIC, self._on_command,
+                                 PER_STEP_QOS, raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
         self.create_service(SetBool, "/platform/servo_on", self._on_servo_on)
         self.create_service(Trigger, "/platform/emergency_stop", self._on_emergency_stop)
         self.create_service(Trigger, "/platform/reset_alarm", self._on_reset_alarm)
@@ -71,8 +80,7 @@ class PlantNode(Node):
         self._last_handshake = time.monotonic()
         self.get_logger().info(
             f"{self.config.fidelity} plant, period {loop.period_s * 1e3:g} ms, "
-            f"{'lockstep' if loop.lockstep else 'free-running'}, "
-            f"recorder window {loop.recorder_window_steps or 'off'}")
+            f"{'lockstep' if loop.lockstep else 'free-running'}")
 
     # -- the loop ------------------------------------------------------------------------
     def _messages_for(self, m: contract.PlatformMeasurement):
@@ -81,11 +89,17 @@ class PlantNode(Node):
     def _publish_if_allowed(self) -> None:
         if self.alarm or not self.protocol.may_publish():
             return
-        clock_msg, state_msg = self._state_msgs
-        self.clock_pub.publish(clock_msg)
-        self.state_pub.publish(state_msg)
+        self._publish_state()
         self.protocol.mark_published()
         self._waiting_since = time.monotonic()
+
+    def _publish_state(self) -> None:
+        clock_msg, state_msg = self._state_msgs
+        stamp_ns = self.measurement.time_ns
+        self.clock_pub.publish(clock_msg)
+        self._tap(contract.CLOCK_TOPIC, clock_msg, stamp_ns)
+        self.state_pub.publish(state_msg)
+        self._tap(contract.STATE_TOPIC, state_msg, stamp_ns)
 
     def _reject(self, reason: str, detail: str) -> None:
         self.protocol.counts[reason] += 1
@@ -101,7 +115,7 @@ class PlantNode(Node):
             self._reject("malformed_command", str(exc))
             return
         if not self.config.loop.lockstep:
-            self._hold_command(stamp_ns, forces)
+            self._hold_command(cdr, stamp_ns, forces)
             return
         kind = self.protocol.classify_command(stamp_ns)
         if kind != "current":
@@ -110,7 +124,11 @@ class PlantNode(Node):
         if self.alarm:
             self.protocol.counts["ignored_in_alarm"] += 1
             return
-        if self._step(forces):
+        step = self.protocol.step
+        more = self._step(forces)
+        if self.protocol.step > step:  # applied (a rejected one is not in the tap)
+            self._tap(contract.COMMAND_TOPIC, cdr, stamp_ns)
+        if more:
             self._state_msgs = self._messages_for(self.measurement)
             self._publish_if_allowed()
 
@@ -132,8 +150,8 @@ class PlantNode(Node):
         if self.protocol.step == 1:
             self._loop_started = time.monotonic()
         if self.protocol.finished:
-            self._loop_wall_s = time.monotonic() - self._loop_started
-            per_step_us = self._loop_wall_s / max(self.protocol.step - 1, 1) * 1e6
+            self.loop_wall_s = time.monotonic() - self._loop_started
+            per_step_us = self.loop_wall_s / max(self.protocol.step - 1, 1) * 1e6
             self.get_logger().info(f"finished {self.protocol.step} steps, "
                                    f"{per_step_us:.0f} us per step")
             self._publish_diagnostics()
@@ -141,7 +159,7 @@ class PlantNode(Node):
         return True
 
     # -- free-running (real-time) mode: the plant keeps time, the last command holds -------
-    def _hold_command(self, stamp_ns: int, forces: np.ndarray) -> None:
+    def _hold_command(self, cdr: bytes, stamp_ns: int, forces: np.ndarray) -> None:
         step, rest = divmod(stamp_ns, self.machine.period_ns)
         if rest or step > self.protocol.step:
             self._reject("future_stamp", f"stamp {stamp_ns} ns while at step {self.protocol.step}")
@@ -149,6 +167,7 @@ class PlantNode(Node):
             self._reject("duplicate_stamp", f"stamp {stamp_ns} ns after step {self._held_step}")
         else:
             self._held_forces, self._held_step = forces, step
+            self._tap(contract.COMMAND_TOPIC, cdr, stamp_ns)
 
     def _on_free_run_tick(self) -> None:
         if self.alarm or self.protocol.finished:
@@ -159,9 +178,8 @@ class PlantNode(Node):
                               "stopped, hung or too slow for real time)")
             return
         if self._step(self._held_forces):
-            clock_msg, state_msg = self._messages_for(self.measurement)
-            self.clock_pub.publish(clock_msg)
-            self.state_pub.publish(state_msg)
+            self._state_msgs = self._messages_for(self.measurement)
+            self._publish_state()
 
     def _watch_saturation(self) -> None:
         """The drives' overload alarm: a motor at its limit for saturation_alarm_s."""
@@ -178,10 +196,6 @@ class PlantNode(Node):
             self._raise_alarm(f"force saturation: motor {motor} at its "
                               f"{self.config.drive.force_limit_n:g} N limit for "
                               f"{held * self.config.loop.period_s:g} s")
-
-    def _on_ack(self, msg: UInt64) -> None:
-        self.protocol.acknowledge(msg.data)
-        self._publish_if_allowed()
 
     def _on_tick(self) -> None:
         now = time.monotonic()
@@ -240,7 +254,7 @@ class PlantNode(Node):
             level, text = "OK", "servo on" if self.servo_enabled else "servo off"
         values = {"step": self.protocol.step, "sim_time_ns": self.protocol.stamp_ns,
                   "servo_enabled": self.servo_enabled, "alarm": self.alarm or "none",
-                  "finished": self.protocol.finished, "loop_wall_s": self._loop_wall_s,
+                  "finished": self.protocol.finished, "loop_wall_s": self.loop_wall_s,
                   **dict(self.protocol.counts)}
         status = messages.status("platform_sim: drives", HARDWARE_ID, level, text, values)
         self.diag_pub.publish(messages.diagnostics_message(self.protocol.stamp_ns, [status]))

@@ -21,6 +21,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from platform_sim import contract, messages
+from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS, PER_STEP_QOS
 from platform_sim.ros_parameters import ParameterSet
 from servo_controller.messages import trajectory_from_cdr
 from servo_controller.registry import CONTROLLERS, NODE_PARAMETERS, ControllerSpec
@@ -65,15 +66,14 @@ class ControllerNode(Node):
         self._last_stale_check = time.monotonic()
         self.alarm = ""  # latched: zero force until reset
 
-        control = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
-                             reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.command_pub = self.create_publisher(JointState, contract.COMMAND_TOPIC, control)
+        self.command_pub = self.create_publisher(JointState, contract.COMMAND_TOPIC,
+                                                 PER_STEP_QOS, event_callbacks=NO_PUBLISHER_EVENTS)
         self.diag_pub = self.create_publisher(messages.DiagnosticArray,
                                               contract.DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state, control,
-                                 raw=True)
+        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state, PER_STEP_QOS,
+                                 raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
         self.create_subscription(JointTrajectory, contract.TRAJECTORY_TOPIC,
                                  self._on_trajectory, latched, raw=True)
         self.create_service(Trigger, "~/reset_alarm", self._on_reset_alarm)

@@ -58,7 +58,7 @@ def test_plant_rejects_bad_commands_and_integrates_only_good_ones(ros_graph):
         commands.publish(good)
     ros_graph.wait_for(lambda: any(messages.decode_state(s).time_ns == 1_000_000
                                    for s in states), 30, "step 1")
-    # Both ends keep 1010 samples (contract.PER_STEP_HISTORY_DEPTH): the whole burst arrives,
+    # Both ends keep 1000 samples (contract.PER_STEP_HISTORY_DEPTH): the whole burst arrives,
     # is applied once, and the other 19 are counted as repeats.
     ros_graph.wait_for(lambda: latest_values(diagnostics, "platform_sim").get(
         "duplicate_stamp") == "19", 30, "the repeats to be counted")

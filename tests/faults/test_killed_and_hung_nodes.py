@@ -1,4 +1,4 @@
-"""A node that dies or hangs: the others notice, the runner finalises the bag and exits
+"""A node that dies, hangs or fails: the others notice, the runner finalises the bag and exits
 non-zero within 5 s of the detection with a one-line reason; no process is left behind."""
 import os
 import signal
@@ -15,6 +15,10 @@ from faults_support import (
 )
 
 from experiment_runner.bag.reader import bag_info, load_run
+from experiment_runner.experiment import Experiment
+from experiment_runner.graph import RunOptions, run_experiment
+from experiment_runner.processes import GraphError
+from platform_sim.machine import EmulatedMachine
 
 pytestmark = pytest.mark.graph
 
@@ -68,11 +72,26 @@ def test_hung_controller_trips_the_plant_watchdog(tmp_path):
     wait_until(lambda: no_processes_left(tmp_path), 15, "no process left")
 
 
-def test_killed_plant_ends_the_run(tmp_path):
-    runner = start_runner(tmp_path, *LONG_RUN)
-    wait_until(lambda: recorded_steps(tmp_path) >= 1000, 60, "1000 recorded steps", runner)
-    os.kill(node_pid(tmp_path, "plant.yaml"), signal.SIGKILL)
-    code, reason = finish(runner)
-    assert code == 1 and "platform_sim exited" in reason
-    assert_bag_complete_up_to_the_fault(tmp_path)
+def test_a_failing_plant_ends_the_run_with_the_bag_closed(tmp_path, monkeypatch):
+    """The plant lives in the runner's process: a bug in it (an exception out of a callback)
+    must end the run like a dead node does, with the bag complete and no process left."""
+    advance = EmulatedMachine.advance
+    calls = [0]
+
+    def failing_advance(self, forces):
+        calls[0] += 1
+        if calls[0] == 1500:
+            raise RuntimeError("injected plant bug")
+        return advance(self, forces)
+
+    monkeypatch.setattr(EmulatedMachine, "advance", failing_advance)
+    experiment = Experiment.from_dict({"name": "fault", "plant": {"fidelity": "analytical"},
+                                       "trajectory": {"duration_s": 5}})
+    with pytest.raises(GraphError, match=r"RuntimeError at step 1499: injected plant bug"):
+        run_experiment(experiment, tmp_path / "bags" / "fault",
+                       options=RunOptions(show_progress=False))
+    run = assert_bag_complete_up_to_the_fault(tmp_path)
+    assert run.state_time_ns.size == 1500 and run.command_force_n.shape[0] == 1499
+    assert "injected plant bug" in (tmp_path / "bags" / "fault.logs" /
+                                    "experiment_runner.traceback").read_text()
     wait_until(lambda: no_processes_left(tmp_path), 10, "no process left")

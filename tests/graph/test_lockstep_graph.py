@@ -93,8 +93,7 @@ def test_the_loop_moves_the_platform_and_commands_answer_their_states(recorded):
 
 def run_plant(experiment: Experiment, result):
     """The plant configuration the runner used: the experiment's, with its loop wiring."""
-    loop = dataclasses.replace(experiment.plant.loop, max_steps=result.steps,
-                               recorder_window_steps=RunOptions.window_steps)
+    loop = dataclasses.replace(experiment.plant.loop, max_steps=result.steps)
     return dataclasses.replace(experiment.plant, loop=loop)
 
 

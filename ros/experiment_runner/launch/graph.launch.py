@@ -3,9 +3,9 @@
 ``ros2 launch experiment_runner graph.launch.py``.
 
 Arguments: controller:=pdf|smc, fidelity:=high_fidelity|analytical, plant_params:=<file>,
-controller_params:=<file> (``ros__parameters`` YAML files, optional). The plant runs unbounded
-and without a recorder window; the controller answers once a reference arrives on
-/experiment/trajectory. ``experiment-runner`` runs a whole recorded experiment by itself.
+controller_params:=<file> (``ros__parameters`` YAML files, optional). The plant runs unbounded;
+the controller answers once a reference arrives on /experiment/trajectory. ``experiment-runner``
+runs a whole recorded experiment by itself.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction

@@ -1,0 +1,17 @@
+"""How every node of the loop creates its per-step publishers and subscriptions (rclpy side).
+
+The QoS is the contract's: reliable, keep-last ``PER_STEP_HISTORY_DEPTH``. They carry no QoS-event
+handlers: rclpy's executor walks every handler of a node (a Python waitable) each time it
+waits, once or twice per step, and the default ones of a publisher and a subscription cost
+the loop more than the step's own arithmetic. A QoS mismatch is still reported by the default
+handlers of the other side (``ros2 topic echo``, a user's node) and by ``ros2 topic info -v``.
+"""
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from platform_sim import contract
+
+PER_STEP_QOS = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
+                          reliability=ReliabilityPolicy.RELIABLE)
+NO_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+NO_SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
