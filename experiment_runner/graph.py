@@ -44,7 +44,7 @@ from experiment_runner.processes import (
 from experiment_runner.recorder import Recorder
 from platform_sim import contract
 from platform_sim.plant_node import PlantNode, StepTap
-from servo_controller.messages import trajectory_cdr
+from servo_controller.trajectory_layout import trajectory_cdr
 
 HOST_PROCESS = "experiment_runner+platform_sim"  # the runner's process, hosting the plant
 

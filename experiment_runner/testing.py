@@ -37,9 +37,9 @@ from experiment_runner.processes import (
     write_parameters_file,
 )
 from platform_sim import contract, messages
-from servo_controller.messages import trajectory_cdr
 from servo_controller.reference import SampledTrajectory
 from servo_controller.registry import CONTROLLERS
+from servo_controller.trajectory_layout import trajectory_cdr
 
 CONTROL_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

@@ -13,6 +13,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from platform_sim import contract
+from platform_sim.cdr import CDR_LITTLE_ENDIAN, cdr_frame_and_names
 from platform_sim.contract import PlatformMeasurement
 
 _NS = 1_000_000_000
@@ -105,25 +106,6 @@ class JointStateCodec:
             if len(getattr(msg, f)) != expected:
                 return f"{f} has {len(getattr(msg, f))} entries, expected {expected}"
         return f"unexpected frame_id {msg.header.frame_id!r} or encoding"
-
-
-CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # the encapsulation header
-
-
-def _string(text: str) -> bytes:
-    """A CDR string (at a 4-aligned offset): its length with the NUL, the bytes, the NUL."""
-    data = text.encode() + b"\0"
-    return struct.pack("<I", len(data)) + data
-
-
-def cdr_frame_and_names(frame_id: str, names: tuple[str, ...]) -> bytes:
-    """What follows the stamp in a message that starts with a Header and a string sequence
-    (JointState, JointTrajectory): frame_id, then the names, each 4-aligned in the body."""
-    body = bytearray(_string(frame_id))
-    body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(names))
-    for name in names:
-        body += b"\0" * (-len(body) % 4) + _string(name)
-    return bytes(body)
 
 
 STATE_CODEC = JointStateCodec(contract.STATE_JOINTS, JointStateCodec.FIELDS, contract.STATE_FRAME)

@@ -11,7 +11,7 @@ import json
 import os
 import struct
 import warnings
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from operator import itemgetter
 from pathlib import Path, PurePath
@@ -28,6 +28,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from experiment_runner.bag.writer import METADATA_FILE
 from platform_sim import contract
+from servo_controller.trajectory_layout import plain_layout_arrays
 
 CONFIGURATION_TOPIC = "/experiment/configuration"  # std_msgs/String, JSON, latched
 
@@ -224,8 +225,22 @@ class _Decoders:
         return decoder
 
 
-def _file_messages(path: Path, topics: set[str] | None, decoders: _Decoders
-                   ) -> Iterator[tuple[int, str, Any]]:
+# A decoder for one topic's bytes that may decline (None): then the schema's decoder is used.
+FastDecoder = Callable[[bytes], Any]
+
+
+def _with_fallback(fast: FastDecoder, generic: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
+    def decode(data: bytes) -> Any:
+        try:
+            decoded = fast(data)
+        except ValueError:
+            decoded = None
+        return generic(data) if decoded is None else decoded
+    return decode
+
+
+def _file_messages(path: Path, topics: set[str] | None, decoders: _Decoders,
+                   fast: Mapping[str, FastDecoder]) -> Iterator[tuple[int, str, Any]]:
     """(log time, topic, decoded message) of one MCAP file, in log-time order."""
     summary = _summary(path)
     if summary is not None and summary.chunk_indexes:
@@ -241,17 +256,24 @@ def _file_messages(path: Path, topics: set[str] | None, decoders: _Decoders
     for channel, message in _log_time_order(units, path):
         decode = by_channel.get(channel.id)
         if decode is None:
-            decode = by_channel[channel.id] = decoders.for_channel(
-                schemas.get(channel.schema_id), channel)
+            decode = decoders.for_channel(schemas.get(channel.schema_id), channel)
+            if channel.topic in fast:
+                decode = _with_fallback(fast[channel.topic], decode)
+            by_channel[channel.id] = decode
         yield message.log_time, channel.topic, decode(message.data)
 
 
-def iter_messages(folder: Path | str, topics: Iterable[str] | None = None
-                  ) -> Iterator[BagMessage]:
-    """Decoded messages of a bag folder in log-time order, across its split files."""
+def iter_messages(folder: Path | str, topics: Iterable[str] | None = None,
+                  fast: Mapping[str, FastDecoder] | None = None) -> Iterator[BagMessage]:
+    """Decoded messages of a bag folder in log-time order, across its split files.
+
+    ``fast`` maps a topic to a decoder of its own that returns None (or raises ValueError)
+    for bytes it does not handle; those go through the schema's decoder.
+    """
     wanted = None if topics is None else set(topics)
     decoders = _Decoders()
-    streams = [_file_messages(path, wanted, decoders) for path in bag_files(folder)]
+    streams = [_file_messages(path, wanted, decoders, fast or {})
+               for path in bag_files(folder)]
     merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=itemgetter(0))
     for log_time_ns, topic, message in merged:
         yield BagMessage(topic, log_time_ns, message)
@@ -484,7 +506,7 @@ class _RunAccumulator:
         self.clock_time.append(_stamp_ns(message.clock))
 
     def _trajectory(self, message: Any, _log_time_ns: int) -> None:
-        self.trajectory = message  # only the last one is kept
+        self.trajectory = message  # only the last one is kept; a ReferenceTrajectory if plain
 
     def _diagnostics(self, message: Any, log_time_ns: int) -> None:
         # An unstamped array (stamp 0) is placed at the time it was recorded.
@@ -502,6 +524,8 @@ class _RunAccumulator:
         if message is None:
             empty = np.empty((0, len(contract.REFERENCE_JOINTS)))
             return ReferenceTrajectory(np.empty(0, np.int64), empty, empty.copy(), empty.copy())
+        if isinstance(message, ReferenceTrajectory):
+            return message
         names = tuple(message.joint_names)
         start = _stamp_ns(message.header.stamp)
         points = message.points
@@ -514,11 +538,18 @@ class _RunAccumulator:
         )
 
 
+def _plain_reference(cdr: bytes) -> ReferenceTrajectory | None:
+    arrays = plain_layout_arrays(cdr)
+    return None if arrays is None else ReferenceTrajectory(*arrays)
+
+
 def load_run(folder: Path | str) -> RunRecord:
     """Load a run's state, commands, clock, reference, diagnostics and configuration."""
     run = _RunAccumulator()
     handlers = run.handlers
-    for topic, log_time_ns, message in iter_messages(folder, topics=handlers):
+    # The reference (60 001 points for 60 s) decodes as arrays, not as a Python object a point.
+    for topic, log_time_ns, message in iter_messages(
+            folder, topics=handlers, fast={contract.TRAJECTORY_TOPIC: _plain_reference}):
         handlers[topic](message, log_time_ns)
     configuration = run.configuration
     if configuration is None:

@@ -28,6 +28,8 @@ from experiment_runner.bag.writer import (
     write_metadata_yaml,
 )
 from platform_sim import contract
+from servo_controller.reference import SampledTrajectory
+from servo_controller.trajectory_layout import plain_layout_arrays, trajectory_cdr
 
 
 def assert_run_matches(record, run):
@@ -139,3 +141,22 @@ def test_joint_arrays_left_empty_read_as_nan(tmp_path):
     assert record.position[0, contract.Y] == 1.5
     assert np.isnan(record.position[0, 1:]).all() and np.isnan(record.velocity).all()
     assert np.isnan(record.applied_force_n).all()
+
+
+def test_a_reference_in_the_runners_layout_reads_as_the_arrays_it_was_made_of(tmp_path):
+    """The runner's reference is decoded as arrays (no Python object per point); the bytes
+    are a JointTrajectory, so the schema's decoder reads the same values."""
+    times = 5_000_000 + np.arange(50, dtype=np.int64) * 1_000_000
+    t = np.linspace(0.0, 1.0, 50)
+    trajectory = SampledTrajectory(times, np.c_[t, 0.1 * t], np.c_[t ** 2, 0 * t],
+                                   np.c_[np.sin(t), np.cos(t)])
+    cdr = trajectory_cdr(trajectory, start_ns=5_000_000)
+    assert plain_layout_arrays(cdr) is not None  # the reader's fast path takes it
+    with BagWriter(tmp_path / "bag") as bag:
+        bag.write(bag.add_topic(contract.TRAJECTORY_TOPIC, "trajectory_msgs/msg/JointTrajectory",
+                                "transient_local"), cdr, 0)
+    reference = load_run(tmp_path / "bag").reference
+    generic = next(iter_messages(tmp_path / "bag")).message
+    assert [p.positions[0] for p in generic.points] == trajectory.position[:, 0].tolist()
+    for name in ("time_ns", "position", "velocity", "acceleration"):
+        np.testing.assert_array_equal(getattr(reference, name), getattr(trajectory, name))
