@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 
 from platform_sim import contract
 
-QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+QOS = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _state(k: int) -> JointState:
@@ -61,8 +61,8 @@ def ping(steps: int) -> None:
     node.create_timer(0.1, resend_first)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    while not done.done():  # as the runner does (see experiment_runner/graph.py)
-        executor.spin_once(timeout_sec=0.1)
+    while not done.done():  # as the runner hosts the plant (see experiment_runner/graph.py)
+        executor.spin_once()
     print(f"{done.result() * 1e6:.1f}", flush=True)
     rclpy.shutdown()
 

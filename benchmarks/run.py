@@ -2,8 +2,12 @@
 
 (a) a bare rclpy ping-pong of the graph's per-step messages (the limit of a lockstep step);
 (b) the lockstep graph's cost per step, high-fidelity plant and PDF at 1 ms, without and with
-recording; (c) the same experiment in-process; (d) the bag writer alone; (e) the analysis of the
-recorded bag; and the peak memory of every process. Printed, and written to results/bench.json.
+recording; (c) the same experiment in-process; (d) the recorder alone (the plant's tap into the
+ledger and the bag writer); (e) the analysis of a recorded 60 s bag, in its own process; and the
+peak memory of every process, for a 60 s experiment. The machine's load drifts (other jobs, CPU
+frequency), so (a) and (b) are measured in interleaved rounds: each round's ratios compare
+neighbours in time, and the median over rounds is reported. Printed, and written to
+results/bench.json.
 """
 import argparse
 import json
@@ -15,14 +19,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 
-from experiment_runner.bag.reader import load_run
 from experiment_runner.bag.writer import BagWriter
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.inprocess import run_in_process
 from experiment_runner.processes import DomainLease, graph_environment
+from experiment_runner.recorder import Recorder
 from experiment_runner.testing import GraphHarness
 from platform_sim import contract, messages
 from platform_sim.config import PlantConfig
@@ -73,20 +78,35 @@ def graph_without_recording_us(e: Experiment, work: Path) -> float:
         harness.close()
 
 
-def writer_messages_per_s(count: int, work: Path) -> float:
+def recorder_messages_per_s(steps: int, work: Path) -> float:
+    """Per-step messages per second through the plant's tap: ledger, then the zstd bag writer."""
     m = PlatformMeasurement(0, [0.0] * 8, [0.0] * 8, [0.0, 0.0])
-    state, command, clock = (messages.encode_state(m), messages.encode_command(0, [0.0, 0.0]),
-                             messages.clock_cdr(0))
-    with BagWriter(work / "writer_bag") as writer:
-        channels = [writer.add_topic(t, n) for t, n in (
-            (contract.STATE_TOPIC, "sensor_msgs/msg/JointState"),
-            (contract.COMMAND_TOPIC, "sensor_msgs/msg/JointState"),
-            (contract.CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"))]
-        start = time.perf_counter()
-        for k in range(count // 3):
-            for channel, payload in zip(channels, (state, command, clock), strict=True):
-                writer.write(channel, payload, k * 1_000_000)
-        return count / (time.perf_counter() - start)
+    state, clock = messages.encode_state(m), messages.clock_cdr(0)
+    command = messages.encode_command(0, [0.0, 0.0])
+    with DomainLease() as lease:
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=lease.domain_id)
+        node = rclpy.create_node("bench_recorder", context=context)
+        try:
+            with BagWriter(work / "recorder_bag") as writer:
+                tap = Recorder(node, writer, 1_000_000, on_error=print,
+                               on_event=lambda cdr: None).record_step
+                start = time.perf_counter()
+                for k in range(steps):
+                    stamp_ns = k * 1_000_000
+                    tap(contract.CLOCK_TOPIC, clock, stamp_ns)
+                    tap(contract.STATE_TOPIC, state, stamp_ns)
+                    tap(contract.COMMAND_TOPIC, command, stamp_ns)
+                return 3 * steps / (time.perf_counter() - start)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+
+
+def analysis(bag: Path) -> dict:
+    done = subprocess.run([sys.executable, "-m", "benchmarks.analysis_memory", str(bag)],
+                          capture_output=True, text=True, timeout=600, check=True)
+    return json.loads(done.stdout)
 
 
 def plant_alone_us(fidelity: str, periods: int = 5000) -> float:
@@ -109,23 +129,45 @@ def matvec_us(count: int = 20000) -> float:
     return (time.perf_counter() - start) / count * 1e6
 
 
+def _median(values: list[float]) -> float:
+    return float(np.median(values))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="make bench", description=__doc__.split("\n")[0])
     p.add_argument("--results", default="results")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run")
+    p.add_argument("--seconds", type=float, default=20.0,
+                   help="simulated seconds per run of a round")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds of (a) and (b)")
+    p.add_argument("--memory-seconds", type=float, default=60.0,
+                   help="simulated seconds of the recorded run for memory and analysis")
     args = p.parse_args(argv)
     e = experiment(args.seconds)
-    out: dict = {"steps": e.steps, "period_s": e.period_s}
+    rounds: list[dict] = []
+    out: dict = {"steps": e.steps, "period_s": e.period_s, "rounds": rounds}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        print("(a) bare rclpy ping-pong ...", flush=True)
-        out["a_pingpong_us"] = pingpong_us(e.steps)
-        print("(b) graph without recording ...", flush=True)
-        out["b_graph_us"] = graph_without_recording_us(e, work / "norec")
-        print("(b) graph with recording ...", flush=True)
-        recorded = run_experiment(e, work / "bag", options=RunOptions(show_progress=True))
-        out["b_graph_recording_us"] = recorded.step_cost_s * 1e6
-        out["peak_rss_mb"] = recorded.peak_rss_mb
+        for r in range(args.rounds):
+            print(f"round {r + 1}/{args.rounds}: (a) bare ping-pong, (b) graph without and "
+                  "with recording ...", flush=True)
+            a = pingpong_us(e.steps)
+            graph = graph_without_recording_us(e, work / f"norec{r}")
+            recorded = run_experiment(e, work / f"bag{r}", options=RunOptions(
+                show_progress=False)).step_cost_s * 1e6
+            rounds.append({"a_pingpong_us": a, "b_graph_us": graph,
+                           "b_graph_recording_us": recorded,
+                           "graph_ratio": graph / a, "graph_recording_ratio": recorded / a})
+        for key in ("a_pingpong_us", "b_graph_us", "b_graph_recording_us"):
+            out[key] = _median([r[key] for r in rounds])
+        out["ratios_to_a"] = {"graph": _median([r["graph_ratio"] for r in rounds]),
+                              "graph_recording": _median([r["graph_recording_ratio"]
+                                                          for r in rounds])}
+        long = experiment(args.memory_seconds)
+        print(f"(b) {args.memory_seconds:g} s recorded run for memory ...", flush=True)
+        long_run = run_experiment(long, work / "long_bag", options=RunOptions(
+            show_progress=True))
+        out["memory_run"] = {"steps": long.steps, "step_us": long_run.step_cost_s * 1e6,
+                             "peak_rss_mb": long_run.peak_rss_mb}
         print("(c) in-process ...", flush=True)
         start = time.perf_counter()
         run_in_process(e)
@@ -133,24 +175,19 @@ def main(argv: list[str] | None = None) -> int:
         print("(c) plant alone ...", flush=True)
         out["matvec_us"] = matvec_us()
         out["plant_alone_us"] = {f: plant_alone_us(f) for f in ("analytical", "high_fidelity")}
-        print("(d) bag writer alone ...", flush=True)
-        out["d_writer_msgs_per_s"] = writer_messages_per_s(300_000, work)
-        print("(e) analysis ...", flush=True)
-        start = time.perf_counter()
-        load_run(recorded.bag)
-        out["e_analysis_s"] = time.perf_counter() - start
-    a = out["a_pingpong_us"]
-    out["ratios_to_a"] = {"graph": out["b_graph_us"] / a,
-                          "graph_recording": out["b_graph_recording_us"] / a}
+        print("(d) recorder alone ...", flush=True)
+        out["d_recorder_msgs_per_s"] = recorder_messages_per_s(100_000, work)
+        print(f"(e) analysis of the {args.memory_seconds:g} s bag ...", flush=True)
+        out["e_analysis"] = analysis(long_run.bag)
     step_s = e.period_s
     out["real_time_factors"] = {
         "graph": step_s / (out["b_graph_us"] * 1e-6),
         "graph_recording": step_s / (out["b_graph_recording_us"] * 1e-6),
         "in_process": step_s / (out["c_in_process_us"] * 1e-6),
         **{f"plant_alone_{f}": step_s / (us * 1e-6) for f, us in out["plant_alone_us"].items()},
-        "analysis": e.steps * step_s / out["e_analysis_s"]}
-    out["writer_headroom"] = out["d_writer_msgs_per_s"] / (3 / (out["b_graph_recording_us"]
-                                                                 * 1e-6))
+        "analysis": long.steps * step_s / out["e_analysis"]["analysis_s"]}
+    out["recorder_headroom"] = out["d_recorder_msgs_per_s"] / (3 / (out["b_graph_recording_us"]
+                                                                     * 1e-6))
     Path(args.results).mkdir(parents=True, exist_ok=True)
     (Path(args.results) / "bench.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))
