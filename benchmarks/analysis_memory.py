@@ -6,22 +6,14 @@ the bytes of the decoded arrays the analysis keeps; peak minus baseline over tho
 whether memory is bounded by what is kept, or by the bag.
 """
 import json
-import resource
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from experiment_runner.analyse_cli import summarise
 from experiment_runner.bag.reader import load_run
-
-
-def _rss_mb(field: str) -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field):
-            return int(line.split()[1]) / 1024
-    raise RuntimeError(f"no {field} in /proc/self/status")
+from experiment_runner.processes import memory_mb
 
 
 def _array_bytes(value) -> int:
@@ -33,14 +25,14 @@ def _array_bytes(value) -> int:
 
 
 def main(bag: str) -> None:
-    baseline_mb = _rss_mb("VmRSS:")
+    baseline_mb = memory_mb("VmRSS")
     start = time.perf_counter()
     record = load_run(bag)
     summarise(record)
     elapsed_s = time.perf_counter() - start
     kept = sum(_array_bytes(v) for v in vars(record).values())
     print(json.dumps({"analysis_s": elapsed_s, "baseline_rss_mb": baseline_mb,
-                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      "peak_rss_mb": memory_mb("VmHWM"),
                       "decoded_arrays_mb": kept / 2**20,
                       "steps": int(record.state_time_ns.size)}))
 

@@ -10,7 +10,6 @@ failing callback, no progress) ends the run with the bag closed and complete up 
 and a one-line reason.
 """
 import dataclasses
-import resource
 import sys
 import tempfile
 import time
@@ -37,6 +36,7 @@ from experiment_runner.processes import (
     GraphError,
     NodeProcess,
     graph_environment,
+    memory_mb,
     start_node,
     stop_all,
     write_parameters_file,
@@ -202,7 +202,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         finally:
             writer.close()
             peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
-            peak_rss_mb[HOST_PROCESS] = _own_peak_rss_mb()
+            peak_rss_mb[HOST_PROCESS] = memory_mb("VmHWM")
             stop_all(processes)
             # Destroy the runner's entities now, not when the collector gets to them: its
             # latched reference and configuration, and a plant still re-sending its state,
@@ -230,6 +230,3 @@ def _hosted_plant(context: rclpy.Context, tap: StepTap, parameters_file: Path) -
     except (ValueError, ParameterException) as exc:
         raise GraphError(f"platform_sim: invalid configuration: {exc}") from exc
 
-
-def _own_peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -108,6 +108,19 @@ def resolve_executable(package: str, executable: str) -> Path:
     return path
 
 
+def memory_mb(field: str, pid: int | str = "self") -> float | None:
+    """A memory figure of /proc/<pid>/status in MB (VmRSS now, VmHWM the peak); None if the
+    process is gone. Not getrusage's ru_maxrss: Linux carries that over fork and exec, so a
+    child started by a large parent reports the parent's peak."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(f"{field}:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
+
+
 @dataclass
 class NodeProcess:
     """One running executable of the graph, with its log file."""
@@ -132,14 +145,8 @@ class NodeProcess:
         return " | ".join(text[-lines:])
 
     def peak_rss_mb(self) -> float | None:
-        """Peak resident memory (VmHWM) while the process runs; None once it has ended."""
-        try:
-            for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-        except OSError:
-            pass
-        return None
+        """Peak resident memory while the process runs; None once it has ended."""
+        return memory_mb("VmHWM", self.pid)
 
     def stop(self, grace_s: float = 5.0) -> int:
         """SIGINT to the process group, SIGKILL after ``grace_s``; returns the exit code."""
