@@ -45,8 +45,8 @@ CHOSEN_K1 = 40.0  # "This then becomes the setup for the following analysis."
 
 # Measured on this 2-core machine (graph.py's loop, zstd bags): the cost of one lockstep step
 # and of starting and stopping one graph. Only for the estimate printed before a run.
-WALL_PER_STEP_S = 1.4e-3
-WALL_PER_START_S = 6.0
+WALL_PER_STEP_S = 0.8e-3
+WALL_PER_START_S = 2.0
 
 
 @dataclass(frozen=True)
