@@ -142,10 +142,10 @@ def iter_record_chunks(folder: Path, steps_per_chunk: int = STREAM_STEPS) -> Ite
         return _RunAccumulator()
 
     def sliced(run):
-        return SimpleNamespace(state_time_ns=run.state_time.array(),
-                               position=run.position.array(),
-                               command_time_ns=run.command_time.array(),
-                               command_force_n=run.command_force.array())
+        return SimpleNamespace(state_time_ns=run.state_time.take(),
+                               position=run.position.take(),
+                               command_time_ns=run.command_time.take(),
+                               command_force_n=run.command_force.take())
 
     run, states = fresh(), 0
     for topic, log_time_ns, message in iter_messages(folder, topics):

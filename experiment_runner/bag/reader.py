@@ -385,23 +385,29 @@ class RunRecord:
 
 
 class _GrowingArray:
-    """Rows appended one at a time into preallocated blocks: memory is the array's own."""
+    """Rows appended one at a time into blocks that double, from 1024 rows up to 65536: the
+    memory held is the rows' own within a factor of 2 at any length, with no copy per row."""
 
-    _BLOCK_ROWS = 65536
+    _FIRST_BLOCK_ROWS = 1024
+    _MAX_BLOCK_ROWS = 65536
 
     def __init__(self, width: int | None, dtype: type = np.float64):
-        self._shape = (self._BLOCK_ROWS,) if width is None else (self._BLOCK_ROWS, width)
+        self._width = width
         self._dtype = dtype
         self._fill = np.nan if np.issubdtype(dtype, np.floating) else 0
         self._blocks: list[np.ndarray] = []
-        self._block = np.full(self._shape, self._fill, dtype)
+        self._block = self._new_block(self._FIRST_BLOCK_ROWS)
         self._used = 0
+
+    def _new_block(self, rows: int) -> np.ndarray:
+        shape = (rows,) if self._width is None else (rows, self._width)
+        return np.full(shape, self._fill, self._dtype)
 
     def next_row(self) -> tuple[np.ndarray, int]:
         """The block and index of a fresh row (filled with NaN or 0)."""
-        if self._used == self._BLOCK_ROWS:
+        if self._used == len(self._block):
             self._blocks.append(self._block)
-            self._block = np.full(self._shape, self._fill, self._dtype)
+            self._block = self._new_block(min(2 * len(self._block), self._MAX_BLOCK_ROWS))
             self._used = 0
         self._used += 1
         return self._block, self._used - 1
@@ -410,8 +416,11 @@ class _GrowingArray:
         block, row = self.next_row()
         block[row] = value
 
-    def array(self) -> np.ndarray:
-        return np.concatenate([*self._blocks, self._block[: self._used]])
+    def take(self) -> np.ndarray:
+        """All rows as one array; the blocks are released, so take it once, at the end."""
+        rows = np.concatenate([*self._blocks, self._block[: self._used]])
+        self._blocks, self._block, self._used = [], self._block[:0], 0
+        return rows
 
 
 class _JointColumns:
@@ -556,13 +565,13 @@ def load_run(folder: Path | str) -> RunRecord:
         custom = (read_metadata(folder) or {}).get("custom_data") or {}
         configuration = json.loads(custom["configuration"]) if "configuration" in custom else {}
     return RunRecord(
-        state_time_ns=run.state_time.array(),
-        position=run.position.array(),
-        velocity=run.velocity.array(),
-        applied_force_n=run.applied_force.array(),
-        command_time_ns=run.command_time.array(),
-        command_force_n=run.command_force.array(),
-        clock_time_ns=run.clock_time.array(),
+        state_time_ns=run.state_time.take(),
+        position=run.position.take(),
+        velocity=run.velocity.take(),
+        applied_force_n=run.applied_force.take(),
+        command_time_ns=run.command_time.take(),
+        command_force_n=run.command_force.take(),
+        clock_time_ns=run.clock_time.take(),
         reference=run.reference(),
         diagnostics=tuple(run.diagnostics),
         configuration=configuration,

@@ -1,5 +1,6 @@
 """load_run / iter_messages / bag_info on our bags and on bags laid out like ros2 bag record's."""
 import json
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -27,7 +28,8 @@ from experiment_runner.bag.writer import (
     qos_profiles,
     write_metadata_yaml,
 )
-from platform_sim import contract
+from platform_sim import contract, messages
+from platform_sim.contract import PlatformMeasurement
 from servo_controller.reference import SampledTrajectory
 from servo_controller.trajectory_layout import plain_layout_arrays, trajectory_cdr
 
@@ -160,3 +162,37 @@ def test_a_reference_in_the_runners_layout_reads_as_the_arrays_it_was_made_of(tm
     assert [p.positions[0] for p in generic.points] == trajectory.position[:, 0].tolist()
     for name in ("time_ns", "position", "velocity", "acceleration"):
         np.testing.assert_array_equal(getattr(reference, name), getattr(trajectory, name))
+
+
+def test_load_run_needs_little_more_memory_than_the_arrays_it_returns(tmp_path):
+    """The analysis' memory is bounded by the decoded arrays it keeps, not by the bag: a long
+    reference must not be built as a Python object per point, nor rows kept twice."""
+    steps = 20_000
+    times = np.arange(steps, dtype=np.int64) * 1_000_000
+    t = times / 1e9
+    reference = SampledTrajectory(times, np.c_[t, 0 * t], np.c_[0 * t + 1, 0 * t],
+                                  np.zeros((steps, 2)))
+    with BagWriter(tmp_path / "bag") as bag:
+        channels = {topic: bag.add_topic(topic, type_name) for topic, type_name in (
+            (contract.STATE_TOPIC, "sensor_msgs/msg/JointState"),
+            (contract.COMMAND_TOPIC, "sensor_msgs/msg/JointState"),
+            (contract.CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"))}
+        bag.write(bag.add_topic(contract.TRAJECTORY_TOPIC, "trajectory_msgs/msg/JointTrajectory",
+                                "transient_local"), trajectory_cdr(reference), 0)
+        for k, time_ns in enumerate(times.tolist()):
+            m = PlatformMeasurement(time_ns, [k * 1e-6] * 8, [1e-3] * 8, [1.0, 2.0])
+            bag.write(channels[contract.STATE_TOPIC], messages.encode_state(m), time_ns)
+            bag.write(channels[contract.COMMAND_TOPIC],
+                      messages.encode_command(time_ns, np.array([1.0, 2.0])), time_ns)
+            bag.write(channels[contract.CLOCK_TOPIC], messages.clock_cdr(time_ns), time_ns)
+    load_run(tmp_path / "bag")  # decoders and caches built once, outside the measurement
+    tracemalloc.start()
+    try:
+        record = load_run(tmp_path / "bag")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    kept = sum(v.nbytes for v in vars(record).values() if isinstance(v, np.ndarray)) + sum(
+        v.nbytes for v in vars(record.reference).values())
+    assert record.state_time_ns.size == steps and record.reference.time_ns.size == steps
+    assert peak < 2.5 * kept, (peak / 2**20, kept / 2**20)
