@@ -1,6 +1,6 @@
 """Zero loss at full rate: 100 000 lockstep steps, every one in the bag exactly once on every
-data topic, and the memory of every process flat (the recorder streams to disk, the flow
-control bounds every backlog)."""
+data topic, and the memory of every process flat (the recorder streams to disk as the plant
+steps, and lockstep bounds every DDS backlog to one step)."""
 from pathlib import Path
 
 import pytest

@@ -1,5 +1,6 @@
-"""The whole loop over real DDS: plant and controller in their own processes, the runner
-recording. What they publish and what the bag holds must be the lockstep loop, step by step."""
+"""The whole loop over real DDS: the controller in its own process, the plant hosted by the
+recording runner. What they publish and what the bag holds must be the lockstep loop, step by
+step."""
 import dataclasses
 import hashlib
 import os
