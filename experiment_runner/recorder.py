@@ -10,14 +10,13 @@ repeats (after an alarm reset the plant re-sends the current step) are dropped, 
 error. The runner's own latched messages are recorded as it publishes them, /diagnostics (low
 rate, from every node) through a raw subscription. The recorder's own entities have no QoS-event
 handlers: each would be a waitable the executor walks on every step of the plant it shares the
-process with (the other side of a QoS mismatch still reports it).
+process with (see platform_sim.loop_entities).
 """
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -25,6 +24,7 @@ from sensor_msgs.msg import JointState
 
 from experiment_runner.bag.writer import BagWriter
 from platform_sim import contract
+from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS
 
 DATA_TOPICS = {contract.CLOCK_TOPIC: Clock, contract.STATE_TOPIC: JointState,
                contract.COMMAND_TOPIC: JointState}
@@ -93,8 +93,7 @@ class Recorder:
             channel = writer.add_topic(topic, type_name(msg_type), "reliable")
             node.create_subscription(msg_type, topic, self._event_callback(channel),
                                      QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
-                                     raw=True, event_callbacks=SubscriptionEventCallbacks(
-                                         use_default_callbacks=False))
+                                     raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
 
     @property
     def complete_steps(self) -> int:
@@ -117,8 +116,8 @@ class Recorder:
         """Publish ``cdr`` on ``topic`` (reliable, transient local) and record those bytes."""
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
-            use_default_callbacks=False)).publish(cdr)
+        self.node.create_publisher(msg_type, topic, qos,
+                                   event_callbacks=NO_PUBLISHER_EVENTS).publish(cdr)
         self.writer.write(self.writer.add_topic(topic, type_name(msg_type), "transient_local"),
                           cdr, 0)
 
