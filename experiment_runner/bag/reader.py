@@ -314,8 +314,7 @@ def mcap_overview(path: Path) -> McapOverview:
         elif isinstance(record, Message):
             counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
             t = record.log_time
-            start = t if start is None or t < start else start
-            end = t if end is None or t > end else end
+            start, end = (t, t) if start is None else (min(start, t), max(end, t))
     return McapOverview(path, complete, schemas, channels, counts, start, end)
 
 
