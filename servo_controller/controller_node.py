@@ -175,7 +175,10 @@ class ControllerNode(Node):
         blocked = now - self._last_stale_check > 0.5  # this node was busy: states may be queued
         self._last_stale_check = now
         timeout = self._stale_state_timeout_s
-        if blocked or self._last_state_wall is None:
+        # Armed once this node has answered a state: before, the loop is still starting (the
+        # reference, or a DDS repair after a start-up burst, may hold the states up for
+        # seconds), and the runner's start-up timeout is the judge of a plant that never comes.
+        if blocked or self._last_command is None:
             return
         if not self._stale and now - self._last_state_wall > timeout:
             self._stale = True

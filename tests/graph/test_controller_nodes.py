@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -75,3 +76,36 @@ def test_node_publishes_what_the_law_computes(ros_graph, controller, gain, new_v
         assert np.array_equal(published.setdefault(stamp, forces), forces)  # repeats identical
     assert sorted(published) == [m.time_ns for m in script]
     assert np.array_equal(np.array([published[m.time_ns] for m in script]), np.array(expected))
+
+
+def test_stale_state_is_reported_once_the_loop_ran_not_while_it_starts(ros_graph):
+    """A state before the reference, then silence: still starting, no alarm. Answered states,
+    then silence: the plant stopped, ERROR; a new state clears it."""
+    timeout_s = 0.3
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    commands = ros_graph.subscribe(contract.COMMAND_TOPIC, JointState, raw=True)
+    states = ros_graph.publisher(contract.STATE_TOPIC, JointState)
+    ros_graph.start_controller("pdf", stale_state_timeout_s=timeout_s)
+    ros_graph.wait_for(lambda: states.get_subscription_count() >= 1, 30, "the controller")
+    script = scripted_states(3)
+
+    def stale() -> bool:
+        return any(s.level == DiagnosticStatus.ERROR and "stale" in s.message
+                   for d in diagnostics for s in d.status)
+
+    states.publish(messages.encode_state(script[0]))  # no reference yet: not answered
+    time.sleep(10 * timeout_s)
+    assert not stale() and not commands
+    ros_graph.publish_trajectory(sample(TrajectorySpec(profile="cyclic", cycle_period_s=0.1,
+                                                       cycles=1, start_s=0.0, settle_s=0.0),
+                                        PERIOD_S))
+    deadline = time.monotonic() + 30
+    while not commands:
+        assert time.monotonic() < deadline, "no answer to the first state"
+        states.publish(messages.encode_state(script[0]))
+        time.sleep(0.05)
+    ros_graph.wait_for(stale, 10 + 10 * timeout_s, "the stale-state ERROR")
+    errors = len(diagnostics)
+    states.publish(messages.encode_state(script[1]))
+    ros_graph.wait_for(lambda: any(s.level != DiagnosticStatus.ERROR for d in
+                                   diagnostics[errors:] for s in d.status), 10, "the recovery")
