@@ -21,3 +21,73 @@ def cdr_frame_and_names(frame_id: str, names: tuple[str, ...]) -> bytes:
     for name in names:
         body += b"\0" * (-len(body) % 4) + _string(name)
     return bytes(body)
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed CDR message of the expected type."""
+
+
+class CdrReader:
+    """Reads XCDR1 primitives in order, aligned as the encoding requires (either endianness).
+
+    Alignment is relative to the body, after the 4-byte encapsulation header. Every read
+    checks that the bytes are there, so truncated or garbage input raises CdrError instead of
+    returning values from beyond the message.
+    """
+
+    def __init__(self, cdr: bytes) -> None:
+        if len(cdr) < 4 or cdr[0] != 0 or cdr[1] not in (0, 1):
+            raise CdrError("no CDR encapsulation header")
+        self._data, self._at = memoryview(cdr), 4
+        self._order = "<" if cdr[1] == 1 else ">"
+
+    def _take(self, size: int, align: int) -> int:
+        start = self._at + (-(self._at - 4) % align)
+        if start + size > len(self._data):
+            raise CdrError(f"truncated: {start + size} bytes needed, {len(self._data)} there")
+        self._at = start + size
+        return start
+
+    def uint32(self) -> int:
+        return struct.unpack_from(self._order + "I", self._data, self._take(4, 4))[0]
+
+    def int32(self) -> int:
+        return struct.unpack_from(self._order + "i", self._data, self._take(4, 4))[0]
+
+    def string(self) -> str:
+        size = self.uint32()
+        if size == 0:
+            raise CdrError("a string without its terminating NUL")
+        start = self._take(size, 1)
+        raw = bytes(self._data[start:start + size])
+        if raw[-1] != 0:
+            raise CdrError("a string without its terminating NUL")
+        try:
+            return raw[:-1].decode()
+        except UnicodeDecodeError as exc:
+            raise CdrError(f"a string that is not UTF-8 ({exc})") from None
+
+    def strings(self) -> list[str]:
+        return [self.string() for _ in range(self._count(4))]
+
+    def doubles(self) -> tuple[float, ...]:
+        n = self._count(8)
+        if n == 0:  # nothing to align: an empty sequence is its length alone
+            return ()
+        return struct.unpack_from(f"{self._order}{n}d", self._data, self._take(8 * n, 8))
+
+    def _count(self, item_size: int) -> int:
+        """A sequence's length, refused if its items could not fit in what is left."""
+        n = self.uint32()
+        if n * item_size > len(self._data) - self._at:
+            raise CdrError(f"a sequence of {n} items longer than the message")
+        return n
+
+
+def parse_joint_state(cdr: bytes):
+    """Any sensor_msgs/JointState: (stamp ns, frame_id, names, position, velocity, effort)."""
+    reader = CdrReader(cdr)
+    sec, nanosec = reader.int32(), reader.uint32()
+    frame_id, names = reader.string(), reader.strings()
+    position, velocity, effort = reader.doubles(), reader.doubles(), reader.doubles()
+    return sec * 1_000_000_000 + nanosec, frame_id, names, position, velocity, effort

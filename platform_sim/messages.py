@@ -9,11 +9,9 @@ import struct
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
 
 from platform_sim import contract
-from platform_sim.cdr import CDR_LITTLE_ENDIAN, cdr_frame_and_names
+from platform_sim.cdr import CDR_LITTLE_ENDIAN, CdrError, cdr_frame_and_names, parse_joint_state
 from platform_sim.contract import PlatformMeasurement
 
 _NS = 1_000_000_000
@@ -34,20 +32,28 @@ def to_ns(stamp: Time) -> int:
 
 
 class JointStateCodec:
-    """CDR bytes of a sensor_msgs/JointState with fixed joint names, both ways, without rclpy.
+    """A sensor_msgs/JointState with known joints as CDR bytes, both ways, without rclpy.
 
-    The graph's per-step messages differ only in their stamp and their numbers, so the bytes
-    around them are computed once; encoding is a copy of floats into a template and decoding a
-    view at fixed offsets. Building and converting a Python message object per step costs
-    several times more than the DDS write itself. ``fields`` are the filled arrays (one value
-    per joint), the other float arrays are empty. Padding bytes are zero, so equal numbers give
-    equal bytes: runs can be compared by hashing payloads.
+    Encoding: the graph's per-step messages differ only in their stamp and their numbers, so the
+    bytes around them are computed once; encoding is a copy of floats into a template. Building
+    and converting a Python message object per step costs several times more than the DDS write
+    itself. ``fields`` are the filled arrays (one value per joint), the other float arrays are
+    empty. Padding bytes are zero, so equal numbers give equal bytes: runs can be compared by
+    hashing payloads.
+
+    Decoding takes any valid JointState, as a user's own node sends it: any ``frame_id``, the
+    joints in any order and among others, other arrays filled or empty. A message in our own
+    layout is read as a view at fixed offsets; any other is parsed in full. Only what is wrong
+    is refused: a joint of ``required`` missing from a field, an array whose length is neither
+    0 nor the number of names, a repeated joint, a non-finite value taken, bytes that are not a
+    JointState. Joints not in ``required`` read as 0 when absent.
     """
 
     FIELDS = ("position", "velocity", "effort")
 
-    def __init__(self, names: tuple[str, ...], fields: tuple[str, ...], frame_id: str) -> None:
-        self.names, self.fields = names, fields
+    def __init__(self, names: tuple[str, ...], fields: tuple[str, ...], frame_id: str,
+                 required: dict[str, tuple[str, ...]]) -> None:
+        self.names, self.fields, self.required = names, fields, required
         body = bytearray(cdr_frame_and_names(frame_id, names))  # after the 8 stamp bytes
         self._offsets = []
         for f in self.FIELDS:
@@ -64,7 +70,7 @@ class JointStateCodec:
         self._size = len(self._template)
 
     def _fixed_ranges(self):
-        """Byte ranges of the template that every valid message shares (all but the values)."""
+        """Byte ranges of the template that every message in our layout shares."""
         start = 12
         for offset in self._offsets:
             yield start, offset + 4
@@ -80,36 +86,58 @@ class JointStateCodec:
         return bytes(out)
 
     def decode(self, cdr: bytes) -> tuple[int, list[np.ndarray]]:
-        """(stamp in ns, the filled arrays); BadMessage if the layout or a value is wrong."""
+        """(stamp in ns, one array per field ordered as ``names``); BadMessage if wrong."""
         if len(cdr) != self._size or cdr[:4] != CDR_LITTLE_ENDIAN or any(
                 cdr[a:b] != fixed for a, b, fixed in self._fixed):
-            raise BadMessage(self._describe(cdr))
+            return self._decode_any(cdr)
         sec, nanosec = struct.unpack_from("<iI", cdr, 4)
         n = len(self.names)
         arrays = [np.frombuffer(cdr, "<f8", n, offset + 4) for offset in self._offsets]
         if not math.isfinite(sum(map(math.fsum, arrays))):  # one pass; inf - inf is nan too
-            for field, values in zip(self.fields, arrays, strict=True):
-                if not np.all(np.isfinite(values)):
-                    raise BadMessage(f"{field} has a non-finite value: {values.tolist()}")
+            self._check_finite(arrays)
         return sec * _NS + nanosec, arrays
 
-    def _describe(self, cdr: bytes) -> str:
-        """What is wrong with a message that does not fit the layout, in the message's terms."""
+    def _decode_any(self, cdr: bytes) -> tuple[int, list[np.ndarray]]:
+        """The full decode of a JointState in any layout, by joint name."""
         try:
-            msg = deserialize_message(cdr, JointState)
-        except Exception as exc:  # noqa: BLE001 - any failure means: not a JointState
-            return f"not a valid JointState ({exc})"
-        if tuple(msg.name) != self.names:
-            return f"joint names {list(msg.name)} != {list(self.names)}"
-        for f in self.FIELDS:
-            expected = len(self.names) if f in self.fields else 0
-            if len(getattr(msg, f)) != expected:
-                return f"{f} has {len(getattr(msg, f))} entries, expected {expected}"
-        return f"unexpected frame_id {msg.header.frame_id!r} or encoding"
+            time_ns, _frame_id, names, *arrays = parse_joint_state(cdr)
+        except CdrError as exc:
+            raise BadMessage(f"not a valid JointState ({exc})") from None
+        index: dict[str, int] = {}
+        for i, name in enumerate(names):
+            if name in index and name in self.names:
+                raise BadMessage(f"joint {name!r} appears twice in {names}")
+            index[name] = i
+        given = dict(zip(self.FIELDS, arrays, strict=True))
+        columns = []
+        for field in self.fields:
+            values = given[field]
+            if values and len(values) != len(names):
+                raise BadMessage(f"{field} has {len(values)} entries for {len(names)} joints")
+            missing = [j for j in self.required.get(field, ()) if not values or j not in index]
+            if missing:
+                raise BadMessage(f"no {field} for {', '.join(missing)} (joints: {names})")
+            columns.append(np.array([values[index[j]] if values and j in index else 0.0
+                                     for j in self.names]))
+        self._check_finite(columns)
+        return time_ns, columns
+
+    def _check_finite(self, arrays: list[np.ndarray]) -> None:
+        for field, values in zip(self.fields, arrays, strict=True):
+            if not np.all(np.isfinite(values)):
+                raise BadMessage(f"{field} has a non-finite value: {values.tolist()}")
 
 
-STATE_CODEC = JointStateCodec(contract.STATE_JOINTS, JointStateCodec.FIELDS, contract.STATE_FRAME)
-COMMAND_CODEC = JointStateCodec(contract.MOTOR_JOINTS, ("effort",), contract.STATE_FRAME)
+# What a state must carry for a controller: the travel, the yaw and the two scales, with their
+# rates (feedback from the true state or from the scales). A plant of the user's own that has
+# no lateral, vertical, roll or pitch motion, or publishes no forces, may leave them out.
+_STATE_MEASURED = (contract.STATE_JOINTS[contract.Y], contract.STATE_JOINTS[contract.YAW],
+                   contract.STATE_JOINTS[contract.SCALE_1],
+                   contract.STATE_JOINTS[contract.SCALE_2])
+STATE_CODEC = JointStateCodec(contract.STATE_JOINTS, JointStateCodec.FIELDS, contract.STATE_FRAME,
+                              {"position": _STATE_MEASURED, "velocity": _STATE_MEASURED})
+COMMAND_CODEC = JointStateCodec(contract.MOTOR_JOINTS, ("effort",), contract.STATE_FRAME,
+                                {"effort": contract.MOTOR_JOINTS})
 
 
 def clock_cdr(time_ns: int) -> bytes:
