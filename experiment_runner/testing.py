@@ -23,7 +23,11 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+import yaml
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -72,13 +76,17 @@ class GraphHarness:
 
     # -- processes -------------------------------------------------------------------------
     def start(self, name: str, package: str, executable: str,
-              parameters: dict[str, Any] | None = None) -> NodeProcess:
-        params_file = None
+              parameters: dict[str, Any] | None = None, params_file: Path | None = None,
+              args: list[str] | None = None) -> NodeProcess:
+        """``ros2 run package executable [args] --ros-args --params-file ...``: ``parameters``
+        by dotted name, or a ``params_file`` of your own (e.g. a ``ros2 param dump``)."""
         if parameters:
+            if params_file is not None:
+                raise ValueError("give parameters or a params_file, not both")
             params_file = write_parameters_file(self.work_dir / f"{name}.params.yaml",
                                                 parameters)
         process = start_node(name, package, executable, self.env, self.work_dir / "logs",
-                             params_file)
+                             params_file, args)
         self.processes.append(process)
         return process
 
@@ -127,6 +135,35 @@ class GraphHarness:
         future = client.call_async(request)
         self.wait_for(future.done, timeout_s, f"a reply from {service}")
         return future.result()
+
+    def parameters(self, node: str, timeout_s: float = 10.0) -> dict[str, Any]:
+        """Every parameter of ``node`` (e.g. ``/pdf_controller``) by name, read through its
+        list_parameters and get_parameters services as ``ros2 param`` reads them. A parameter
+        without a value is an error: a dump would lose it."""
+        names = sorted(self.call(f"{node}/list_parameters", ListParameters,
+                                 ListParameters.Request(), timeout_s).result.names)
+        values = self.call(f"{node}/get_parameters", GetParameters,
+                           GetParameters.Request(names=names), timeout_s).values
+        if len(values) != len(names):
+            raise AssertionError(f"{node}: {len(values)} values for {len(names)} parameters")
+        unset = [n for n, v in zip(names, values, strict=True)
+                 if v.type == ParameterType.PARAMETER_NOT_SET]
+        if unset:
+            raise AssertionError(f"{node}: parameters without a value: {unset}")
+        return {n: parameter_value_to_python(v) for n, v in zip(names, values, strict=True)}
+
+    def dump_parameters(self, node: str) -> str:
+        """What ``ros2 param dump <node>`` prints: the node's base name, ``ros__parameters``,
+        dotted names nested, plain ``yaml.dump``. Load it back with ``params_file=``."""
+        nested: dict[str, Any] = {}
+        for name, value in self.parameters(node).items():
+            *groups, leaf = name.split(".")
+            where = nested
+            for group in groups:
+                where = where.setdefault(group, {})
+            where[leaf] = list(value) if isinstance(value, (list, tuple)) else value
+        return yaml.dump({node.rsplit("/", 1)[-1]: {"ros__parameters": nested}},
+                         default_flow_style=False)
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Wait on a condition with a deadline (never a bare sleep); fail naming it."""

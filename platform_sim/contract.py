@@ -17,6 +17,10 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 
 STATE_FRAME = "platform_base"
 
+# The frame's axes by name, as parameters take them (x, y, z in this order): words, not letters,
+# because ROS's YAML (a params file, `-p name:=y`, a `ros2 param dump`) reads a bare y as true.
+AXIS_NAMES = ("lateral", "travel", "vertical")
+
 # Every publisher of a per-step topic keeps this many samples: in lockstep the loop's own
 # readers are never more than one step behind, but a reader outside the loop (ros2 bag record,
 # a Foxglove bridge) that lags gets a second of steps of slack before keep-last history

@@ -22,8 +22,6 @@ from rclpy.parameter import Parameter
 from platform_sim.parameter_spec import build_dataclass, field_spec
 
 _BIG = sys.float_info.max
-_ARRAY_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
-                str: Parameter.Type.STRING_ARRAY, bool: Parameter.Type.BOOL_ARRAY}
 
 
 def _descriptor(f: dataclasses.Field, type_: type) -> ParameterDescriptor:
@@ -70,18 +68,15 @@ class ParameterSet:
             for attr in path:
                 value = getattr(value, attr)
             if isinstance(value, tuple):
-                # An empty list has no ROS type: declare the array type, unset means empty.
-                value = list(value) or _ARRAY_TYPES[typing.get_args(type_)[0]]
+                if not value:  # declared by type alone it would stay unset: lost by a dump
+                    raise ValueError(f"{name}: an empty array cannot be a ROS parameter's value")
+                value = list(value)
             node.declare_parameter(name, value, _descriptor(f, type_))
         self._node = node
         self.value = self._from(self._current())
 
     def _current(self) -> dict[str, Any]:
-        out = {}
-        for name, _, type_, _ in self._leaves:
-            value = self._node.get_parameter_or(name, None).value
-            out[name] = () if value is None and typing.get_origin(type_) is tuple else value
-        return out
+        return {name: self._node.get_parameter(name).value for name, *_ in self._leaves}
 
     def _from(self, by_name: dict[str, Any]) -> Any:
         """Build the dataclass from parameter values by dotted name (raises ValueError)."""

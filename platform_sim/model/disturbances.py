@@ -9,9 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from platform_sim.contract import AXIS_NAMES
 from platform_sim.parameter_spec import spec, validate_fields
-
-AXES = ("x", "y", "z")
 
 
 @dataclass(frozen=True)
@@ -47,11 +46,13 @@ class Disturbances:
         "upper edge of the random base vibration's band", unit="Hz", low=0.0, high=1e5))
     base_random_components: int = field(default=64, metadata=spec(
         "number of sine lines of the random base vibration", low=1, high=4096))
-    base_sine_axis: str = field(default="z", metadata=spec(
-        "axis of the base's sinusoidal acceleration", choices=AXES))
-    base_sine_frequencies_hz: tuple[float, ...] = field(default=(), metadata=spec(
+    base_sine_axis: str = field(default="vertical", metadata=spec(
+        "axis of the base's sinusoidal acceleration (x, y, z of the frame)", choices=AXIS_NAMES))
+    # One line of zero amplitude by default: a ROS parameter cannot hold an empty array (it
+    # would be left unset, and a `ros2 param dump` would lose it).
+    base_sine_frequencies_hz: tuple[float, ...] = field(default=(50.0,), metadata=spec(
         "frequencies of the base's sinusoidal acceleration", unit="Hz", low=0.0, high=1e5))
-    base_sine_amplitudes_m_s2: tuple[float, ...] = field(default=(), metadata=spec(
+    base_sine_amplitudes_m_s2: tuple[float, ...] = field(default=(0.0,), metadata=spec(
         "amplitudes of the base's sinusoidal acceleration, one per frequency", unit="m/s^2",
         low=0.0, high=1e3))
     process_force_x_n: float = field(default=0.0, metadata=spec(
@@ -88,7 +89,7 @@ class Disturbances:
         random_omega = 2 * np.pi * rng.uniform(self.base_random_low_hz, self.base_random_high_hz,
                                                (3, n))
         random_phase = rng.uniform(0.0, 2 * np.pi, (3, n))
-        axis = AXES.index(self.base_sine_axis)
+        axis = AXIS_NAMES.index(self.base_sine_axis)
         sine_count = len(self.base_sine_frequencies_hz)
         # All base lines as one table: axis, angular frequency, phase, amplitude.
         lines_axis = np.concatenate([np.repeat(np.arange(3), n), np.full(sine_count, axis)])

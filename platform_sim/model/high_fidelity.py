@@ -15,13 +15,12 @@ the tool point (N) and the machine base's acceleration (m/s^2), in x, y, z.
 """
 import numpy as np
 
-from platform_sim.contract import STATE_JOINTS
+from platform_sim.contract import AXIS_NAMES, STATE_JOINTS
 from platform_sim.model.analytical import FRICTION_LAWS, SMOOTH_FRICTION_VELOCITY_M_S
 from platform_sim.model.integrator import LinearPlant
 from platform_sim.model.parameters import PlatformParameters
 
 RIGID_DOF = 6
-AXES = {"x": 0, "y": 1, "z": 2}
 # STATE_JOINTS' six platform joints in terms of q (the two scales are computed rows).
 JOINT_COORDINATE = {"platform_y": 1, "platform_yaw": 5, "platform_x": 0, "platform_z": 2,
                     "platform_roll": 3, "platform_pitch": 4}
@@ -149,7 +148,7 @@ class HighFidelityPlatform:
         if n_dof > RIGID_DOF:
             m_r, omega_r = p.resonance_modal_mass_kg, 2.0 * np.pi * p.resonance_frequency_hz
             attachment = point_jacobian(np.array([0.0, 0.0, p.resonance_height_m]))
-            along = attachment[AXES[p.resonance_axis]]
+            along = attachment[AXIS_NAMES.index(p.resonance_axis)]
             mass[:RIGID_DOF, RIGID_DOF] = mass[RIGID_DOF, :RIGID_DOF] = m_r * along
             mass[RIGID_DOF, RIGID_DOF] = m_r
             stiffness[RIGID_DOF, RIGID_DOF] = m_r * omega_r ** 2

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from platform_sim.contract import AXIS_NAMES
 from platform_sim.parameter_spec import spec, validate_fields
 
 
@@ -113,8 +114,9 @@ class PlatformParameters:
     resonance_height_m: float = field(default=0.05, metadata=spec(
         "height of the structural mode's attachment point relative to the centroid", unit="m",
         low=-1.0, high=1.0))
-    resonance_axis: str = field(default="y", metadata=spec(
-        "direction in which the structural mode's modal mass moves", choices=("x", "y", "z")))
+    resonance_axis: str = field(default="travel", metadata=spec(
+        "direction in which the structural mode's modal mass moves (x, y, z of the frame)",
+        choices=AXIS_NAMES))
     travel_limit_m: float = field(default=0.05, metadata=spec(
         "travel limit |y| of the centroid; beyond it the plant faults", unit="m", low=1e-4,
         high=10.0))
@@ -179,7 +181,7 @@ class PlatformParameters:
         ``m_r J M^-1 J^T < 1``, with ``J M^-1 J^T = 1/m + h^2/I`` (I = Ix for a mode along y,
         Iy along x, no rotation term along z).
         """
-        rotation_inertia = {"x": self.inertia_kg_m2[1], "y": self.inertia_kg_m2[0]}
+        rotation_inertia = {"lateral": self.inertia_kg_m2[1], "travel": self.inertia_kg_m2[0]}
         arm_term = (self.resonance_height_m ** 2 / rotation_inertia[self.resonance_axis]
                     if self.resonance_axis in rotation_inertia else 0.0)
         return self.resonance_modal_mass_kg * (1.0 / self.mass_kg + arm_term)

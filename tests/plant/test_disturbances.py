@@ -32,7 +32,7 @@ def test_random_base_vibration_is_seeded_with_the_given_rms_inside_its_band():
 
 
 def test_sines_and_process_force_are_the_stated_functions_of_time():
-    d = Disturbances(base_sine_axis="x", base_sine_frequencies_hz=(50.0, 120.0),
+    d = Disturbances(base_sine_axis="lateral", base_sine_frequencies_hz=(50.0, 120.0),
                      base_sine_amplitudes_m_s2=(0.2, 0.1), process_force_x_n=3.0,
                      process_force_amplitude_z_n=2.0, process_force_frequency_hz=25.0)
     t = np.array([0.0, 1.3e-3, 0.0171])
@@ -73,7 +73,7 @@ def test_a_base_acceleration_acts_as_minus_m_a(fidelity):
         machine.reset()
         return np.array([machine.advance([0.0, 0.0]).position[Y] for _ in range(300)])
 
-    shaken = travel(Disturbances(base_sine_axis="y", base_sine_frequencies_hz=(f,),
+    shaken = travel(Disturbances(base_sine_axis="travel", base_sine_frequencies_hz=(f,),
                                  base_sine_amplitudes_m_s2=(a,)))
     pushed = travel(Disturbances(process_force_amplitude_y_n=PLATFORM.mass_kg * a,
                                  process_force_frequency_hz=f))
@@ -91,7 +91,7 @@ def test_vertical_base_vibration_drives_the_bounce_mode_as_its_transfer_function
     p = replace(PLATFORM, block_centre_offset_x_m=0.0, block_centre_offset_y_m=0.0,
                 bearing_height_m=0.0, resonance_modal_mass_kg=0.0)
     a, f = 2.0, 150.0
-    d = Disturbances(base_sine_axis="z", base_sine_frequencies_hz=(f,),
+    d = Disturbances(base_sine_axis="vertical", base_sine_frequencies_hz=(f,),
                      base_sine_amplitudes_m_s2=(a,))
     machine = EmulatedMachine("high_fidelity", p, DriveParameters(), 1e-3, disturbances=d)
     machine.reset()
