@@ -24,12 +24,12 @@ from platform_sim.parameter_spec import build_dataclass, field_spec
 _BIG = sys.float_info.max
 
 
-def _descriptor(f: dataclasses.Field, type_: type) -> ParameterDescriptor:
+def _descriptor(f: dataclasses.Field, type_: type, read_only: bool) -> ParameterDescriptor:
     s = field_spec(f)
     text = s["description"] + (f" [{s['unit']}]" if s["unit"] else "")
     if s["choices"]:
         text += f" (one of: {', '.join(s['choices'])})"
-    d = ParameterDescriptor(description=text, read_only=bool(s["read_only"]))
+    d = ParameterDescriptor(description=text, read_only=read_only or bool(s["read_only"]))
     if s["low"] is not None or s["high"] is not None:
         if type_ is float:
             d.floating_point_range = [FloatingPointRange(
@@ -58,7 +58,9 @@ def _leaf_fields(cls: type, prefix: str):
 class ParameterSet:
     """A dataclass's fields declared as ROS parameters on ``node`` under ``prefix``."""
 
-    def __init__(self, node: Node, cls: type, prefix: str = "", default: Any | None = None):
+    def __init__(self, node: Node, cls: type, prefix: str = "", default: Any | None = None,
+                 read_only: bool = False):
+        """``read_only``: every parameter of the set, whatever its own spec says."""
         self.cls = cls
         self.prefix = prefix
         default = default if default is not None else cls()
@@ -71,7 +73,7 @@ class ParameterSet:
                 if not value:  # declared by type alone it would stay unset: lost by a dump
                     raise ValueError(f"{name}: an empty array cannot be a ROS parameter's value")
                 value = list(value)
-            node.declare_parameter(name, value, _descriptor(f, type_))
+            node.declare_parameter(name, value, _descriptor(f, type_, read_only))
         self._node = node
         self.value = self._from(self._current())
 

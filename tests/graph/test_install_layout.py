@@ -50,6 +50,7 @@ def test_executable_resolves_like_ros2_run_and_starts(package, executable, tmp_p
     assert done.returncode in (1, 2), done.stderr
     errors = [line for line in done.stderr.splitlines() if culprit in line]
     assert len(errors) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "Warning" not in done.stderr, done.stderr  # e.g. runpy's double import
 
 
 def test_launch_file_is_installed():

@@ -1,12 +1,20 @@
-"""The whole graph, for users with a full ROS 2 install.
+"""The whole graph, for users with a full ROS 2 install: plant, controller and the reference.
 
-``ros2 launch experiment_runner graph.launch.py``.
+``ros2 launch experiment_runner graph.launch.py`` performs the runner's default move (two 30 mm
+cycles) with the PDF on the high-fidelity plant, then holds; Ctrl-C stops it. Record it with
+any recorder (``ros2 bag record -s mcap /clock /platform/state /servo/command
+/experiment/trajectory``) and ``analyse-bag`` reads the bag.
 
 Arguments: controller:=pdf|smc, fidelity:=high_fidelity|analytical, plant_params:=<file>,
-controller_params:=<file> (``ros__parameters`` YAML files, optional). The plant runs unbounded;
-the controller answers once a reference arrives on /experiment/trajectory. ``experiment-runner``
-runs a whole recorded experiment by itself.
+controller_params:=<file> (``ros__parameters`` YAML files, e.g. a ``ros2 param dump``),
+reference:=true|false (false: publish /experiment/trajectory yourself), reference_args:=
+'<options of ros2 run experiment_runner reference>' (e.g. '--profile step --amplitude 0.001').
+
+A thin list of executables and their arguments, nothing more: tests/graph/test_launch.py starts
+exactly what this file lists (``launch`` is not installable there).
 """
+import shlex
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch_ros.actions import Node
@@ -19,13 +27,17 @@ def _nodes(context):
     plant_params = [{"fidelity": arg("fidelity")}] + ([arg("plant_params")]
                                                       if arg("plant_params") else [])
     controller_params = [arg("controller_params")] if arg("controller_params") else []
-    return [
+    nodes = [
         Node(package="platform_sim", executable="plant", name="platform_sim",
              output="screen", parameters=plant_params),
         Node(package="servo_controller", executable=arg("controller"),
              name=f"{arg('controller')}_controller", output="screen",
              parameters=controller_params),
     ]
+    if arg("reference") == "true":
+        nodes.append(Node(package="experiment_runner", executable="reference", name="reference",
+                          output="screen", arguments=shlex.split(arg("reference_args"))))
+    return nodes
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -35,5 +47,7 @@ def generate_launch_description() -> LaunchDescription:
                               choices=["high_fidelity", "analytical"]),
         DeclareLaunchArgument("plant_params", default_value=""),
         DeclareLaunchArgument("controller_params", default_value=""),
+        DeclareLaunchArgument("reference", default_value="true", choices=["true", "false"]),
+        DeclareLaunchArgument("reference_args", default_value=""),
         OpaqueFunction(function=_nodes),
     ])
