@@ -21,7 +21,7 @@ run: $(STAMP)
 	$(VENV)/bin/run-paper-experiments --results results
 
 test: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider tests
+	$(PY) -m pytest -q -p no:cacheprovider tests examples
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider -m "not graph" tests

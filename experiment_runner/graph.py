@@ -43,7 +43,7 @@ from experiment_runner.processes import (
 )
 from experiment_runner.recorder import Recorder
 from platform_sim import contract
-from platform_sim.plant_node import PlantNode, StepTap
+from platform_sim.plant_node import REJECTIONS, PlantNode, StepTap
 from servo_controller.trajectory_layout import trajectory_cdr
 
 HOST_PROCESS = "experiment_runner+platform_sim"  # the runner's process, hosting the plant
@@ -115,6 +115,10 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
     params_dir = Path(tempfile.mkdtemp(prefix="params-", dir=log_dir))
     period_ns = round(experiment.period_s * 1e9)
     with DomainLease(options.domain_id) as lease:
+        if options.show_progress:
+            print(f"[{experiment.name}] ROS domain {lease.domain_id}; to watch: "
+                  f"ROS_DOMAIN_ID={lease.domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST "
+                  f"ros2 topic echo {contract.STATE_TOPIC}", file=sys.stderr, flush=True)
         env = graph_environment(lease.domain_id)
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=lease.domain_id)
@@ -173,10 +177,14 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                         end(f"{p.name} exited with code {code} at step {done}"
                             f"{': ' + tail if tail else ''}")
                         return
-                if done == 0 and now - started > options.startup_timeout_s:
+                stalled = now - last_change[0] > options.progress_timeout_s
+                if stalled and _rejected_commands(plant):
+                    # The controller answers, but wrongly: no reason to wait out a slow start.
+                    end(f"no progress for {options.progress_timeout_s:g} s at step {done}")
+                elif done == 0 and now - started > options.startup_timeout_s:
                     end(f"the graph did not come up within {options.startup_timeout_s:g} s "
                          f"(no complete step 0); see {log_dir}")
-                elif done and now - last_change[0] > options.progress_timeout_s:
+                elif done and stalled:
                     end(f"no progress for {options.progress_timeout_s:g} s at step {done}")
 
             node.create_timer(0.05, watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -196,6 +204,11 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                     f"(traceback in {trace})")
             finished = time.monotonic()
             reason = outcome.result()
+            rejected = _rejected_commands(plant)
+            if reason and rejected:
+                counts = ", ".join(f"{k} {n}" for k, n in sorted(rejected.items()))
+                reason += (f"; the plant rejected {sum(rejected.values())} commands ({counts}), "
+                           f"last: {plant.last_reason}")
             progress.show(recorder.complete_steps, final=True)
             done = recorder.complete_steps
             loop_wall_s = plant.loop_wall_s
@@ -217,6 +230,13 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         raise GraphError(f"{experiment.name}: {reason} (bag closed with {done} steps: "
                          f"{bag_dir})")
     return RunResult(bag_dir, done, finished - started, loop_wall_s, log_dir, peak_rss_mb)
+
+
+def _rejected_commands(plant: PlantNode) -> dict[str, int]:
+    """The plant's counts of commands it refused, by reason. Repeats of a step already applied
+    are left out: a controller answering a re-sent state again is part of the protocol."""
+    return {reason: n for reason, n in plant.protocol.counts.items()
+            if reason in REJECTIONS and reason != "duplicate_stamp" and n}
 
 
 def _hosted_plant(context: rclpy.Context, tap: StepTap, parameters_file: Path) -> PlantNode:

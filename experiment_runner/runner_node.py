@@ -25,6 +25,8 @@ from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import GraphError
 
+MAX_DOMAIN_ID = 232  # the highest whose ports Fast DDS can compute (ROS 2's domain ID docs)
+
 
 def _assign(data: dict, dotted: str, text: str) -> None:
     """``--set a.b.c=value``: value parsed as YAML (numbers, booleans, lists)."""
@@ -72,6 +74,9 @@ def parser() -> argparse.ArgumentParser:
                    help="override one setting, e.g. plant.drive.force_limit_n=200")
     p.add_argument("--output", default="results/runs", help="folder for bags/ and logs/")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
+    p.add_argument("--domain", type=int, metavar="ID",
+                   help="the ROS domain to run in (leased: refused while another run holds it);"
+                        " default: a free one, printed at start")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--print-config", action="store_true",
                    help="print the complete configuration as JSON and exit")
@@ -85,6 +90,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if not (args.experiment or args.repeat or args.controller):
         args.controller = "pdf"
+    if args.domain is not None and not 0 <= args.domain <= MAX_DOMAIN_ID:
+        print(f"experiment-runner: --domain {args.domain}: a ROS domain is 0..{MAX_DOMAIN_ID}",
+              file=sys.stderr)
+        return 2
     try:
         experiment = build_experiment(args)
     except (ValueError, OSError, KeyError) as exc:
@@ -94,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(experiment.to_dict(), indent=2, sort_keys=True))
         return 0
     output = Path(args.output)
-    options = RunOptions(compression=args.compression,
-                         show_progress=not args.quiet)
+    options = RunOptions(compression=args.compression, show_progress=not args.quiet,
+                         domain_id=args.domain)
     try:
         result = run_experiment(experiment, output / "bags" / experiment.name,
                                 output / "logs" / experiment.name, options)

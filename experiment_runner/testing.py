@@ -14,6 +14,9 @@ Messages a node publishes before the probe matched are lost (DDS); the plant re-
 state until it is answered, so a lockstep graph still starts whatever the order.
 """
 import os
+import shlex
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -182,6 +185,33 @@ class GraphHarness:
         self.context.try_shutdown()
         self._spinner.join(5)
         self.lease.release()
+
+
+def install_executable(prefix: Path, package: str, executable: str, command: list[str]) -> Path:
+    """``command`` as the executable of a package in an ament prefix of its own, laid out as
+    colcon installs an ament_python package: with ``prefix`` on AMENT_PREFIX_PATH, ``ros2 run
+    package executable`` and the runner's ``--controller external`` find it. Returns ``prefix``.
+    """
+    (prefix / "share/ament_index/resource_index/packages").mkdir(parents=True, exist_ok=True)
+    (prefix / "share/ament_index/resource_index/packages" / package).write_text("")
+    lib = prefix / "lib" / package
+    lib.mkdir(parents=True, exist_ok=True)
+    script = lib / executable
+    script.write_text("#!/bin/sh\nexec " + " ".join(shlex.quote(c) for c in command)
+                      + ' "$@"\n')
+    script.chmod(0o755)
+    return prefix
+
+
+def run_experiment_runner(args: list[str], prefixes: tuple[Path, ...] = (),
+                          timeout_s: float = 600.0) -> subprocess.CompletedProcess:
+    """``experiment-runner args`` as a user runs it, with ``prefixes`` (e.g. from
+    ``install_executable``) on AMENT_PREFIX_PATH; its exit code, stdout and stderr."""
+    env = dict(os.environ)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        [*map(str, prefixes), *filter(None, [env.get("AMENT_PREFIX_PATH")])])
+    return subprocess.run([str(Path(sys.prefix) / "bin" / "experiment-runner"), *args],
+                          env=env, capture_output=True, text=True, timeout=timeout_s)
 
 
 def pids_mentioning(text: str) -> list[int]:

@@ -30,6 +30,10 @@ from platform_sim.ros_parameters import ParameterSet
 
 HARDWARE_ID = "emulated_platform"
 
+# Why a command is refused (the counts on /diagnostics): the decoder's, the lockstep's, the model's.
+REJECTIONS = ("malformed_command", "unaligned_stamp", "duplicate_stamp", "future_stamp",
+              "invalid_command")
+
 # (topic, CDR bytes, stamp in ns): called once per step and per-step topic, repeats possible.
 StepTap = Callable[[str, bytes, int], None]
 

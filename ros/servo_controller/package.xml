@@ -7,14 +7,14 @@
   <maintainer email="servo-emulator@example.invalid">servo-emulator team</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- What the package imports (tests/graph/test_package_manifests.py checks it); keys ending
+       in -pip are PyPI packages with no Debian package, which the venv install provides. -->
+  <exec_depend>platform_sim</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 
