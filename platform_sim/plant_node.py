@@ -30,7 +30,7 @@ from platform_sim.ros_parameters import ParameterSet
 
 HARDWARE_ID = "emulated_platform"
 
-# Why a command is refused (the counts on /diagnostics): the decoder's, the lockstep's, the model's.
+# Why a command is refused (counted on /diagnostics): decoder, lockstep protocol, model.
 REJECTIONS = ("malformed_command", "unaligned_stamp", "duplicate_stamp", "future_stamp",
               "invalid_command")
 

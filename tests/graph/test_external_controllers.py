@@ -30,8 +30,8 @@ def command(self, stamp, force_1, force_2):
 example.PdController.command = command
 example.main()
 '''
-REVERSED_WITH_POSITIONS = '''    msg = JointState(name=["motor_2", "motor_1"], effort=[force_2, force_1],
-                     position=[0.0, 0.0], velocity=[])
+REVERSED_WITH_POSITIONS = '''    msg = JointState(name=["motor_2", "motor_1"],
+                     effort=[force_2, force_1], position=[0.0, 0.0], velocity=[])
     msg.header.frame_id = "base_link"'''
 MOTOR_2_MISSING = '''    msg = JointState(name=["motor_1"], effort=[force_1])'''
 
