@@ -2,9 +2,10 @@
 
 (a) a bare rclpy ping-pong of the graph's per-step messages (the limit of a lockstep step);
 (b) the lockstep graph's cost per step, high-fidelity plant and PDF at 1 ms, without and with
-recording; (c) the same experiment in-process; (d) the recorder alone (the plant's tap into the
-ledger and the bag writer); (e) the analysis of a recorded 60 s bag, in its own process; and the
-peak memory of every process, for a 60 s experiment. The machine's load drifts (other jobs, CPU
+recording; (c) the same experiment in-process, and one per-step message decoded in our layout
+and in a user's; (d) the recorder alone (the plant's tap into the ledger and the bag writer);
+(e) the analysis of a recorded 60 s bag, in its own process; and the peak memory of every
+process, for a 60 s experiment. The machine's load drifts (other jobs, CPU
 frequency), so (a) and (b) are measured in interleaved rounds: each round's ratios compare
 neighbours in time, and the median over rounds is reported. Printed, and written to
 results/bench.json.
@@ -129,6 +130,32 @@ def matvec_us(count: int = 20000) -> float:
     return (time.perf_counter() - start) / count * 1e6
 
 
+def decode_us(count: int = 20000) -> dict[str, float]:
+    """One per-step message decoded: our own layout (the fixed-offset view) and a user's
+    (rclpy-serialized, empty frame_id, joints in another order: the full decode)."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    n = len(contract.STATE_JOINTS)
+    order = list(reversed(range(n)))
+    users_state = JointState(name=[contract.STATE_JOINTS[i] for i in order],
+                             position=[0.1] * n, velocity=[0.2] * n, effort=[0.0] * n)
+    cases = {"command_ours": (messages.decode_command,
+                              messages.encode_command(0, np.array([1.0, 2.0]))),
+             "command_users": (messages.decode_command, serialize_message(
+                 JointState(name=["motor_2", "motor_1"], effort=[2.0, 1.0]))),
+             "state_ours": (messages.decode_state, messages.encode_state(PlatformMeasurement(
+                 0, np.zeros(n), np.zeros(n), np.zeros(2)))),
+             "state_users": (messages.decode_state, serialize_message(users_state))}
+    out = {}
+    for name, (decode, cdr) in cases.items():
+        start = time.perf_counter()
+        for _ in range(count):
+            decode(cdr)
+        out[name] = (time.perf_counter() - start) / count * 1e6
+    return out
+
+
 def _median(values: list[float]) -> float:
     return float(np.median(values))
 
@@ -175,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         print("(c) plant alone ...", flush=True)
         out["matvec_us"] = matvec_us()
         out["plant_alone_us"] = {f: plant_alone_us(f) for f in ("analytical", "high_fidelity")}
+        out["decode_us"] = decode_us()
         print("(d) recorder alone ...", flush=True)
         out["d_recorder_msgs_per_s"] = recorder_messages_per_s(100_000, work)
         print(f"(e) analysis of the {args.memory_seconds:g} s bag ...", flush=True)

@@ -4,6 +4,8 @@ No rclpy: the bag reader and the analysis use them too.
 """
 import struct
 
+import numpy as np
+
 CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # the encapsulation header
 
 
@@ -21,6 +23,9 @@ def cdr_frame_and_names(frame_id: str, names: tuple[str, ...]) -> bytes:
     for name in names:
         body += b"\0" * (-len(body) % 4) + _string(name)
     return bytes(body)
+
+
+_NO_DOUBLES = np.zeros(0)
 
 
 class CdrError(ValueError):
@@ -70,11 +75,12 @@ class CdrReader:
     def strings(self) -> list[str]:
         return [self.string() for _ in range(self._count(4))]
 
-    def doubles(self) -> tuple[float, ...]:
+    def doubles(self) -> np.ndarray:
+        """A float64 sequence, as a read-only view of the message's bytes."""
         n = self._count(8)
         if n == 0:  # nothing to align: an empty sequence is its length alone
-            return ()
-        return struct.unpack_from(f"{self._order}{n}d", self._data, self._take(8 * n, 8))
+            return _NO_DOUBLES
+        return np.frombuffer(self._data, self._order + "f8", n, self._take(8 * n, 8))
 
     def _count(self, item_size: int) -> int:
         """A sequence's length, refused if its items could not fit in what is left."""

@@ -68,6 +68,7 @@ class JointStateCodec:
         self._template = bytearray(CDR_LITTLE_ENDIAN + bytes(8) + body)
         self._fixed = [(a, b, bytes(self._template[a:b])) for a, b in self._fixed_ranges()]
         self._size = len(self._template)
+        self._layouts: dict[tuple[str, ...], list] = {}
 
     def _fixed_ranges(self):
         """Byte ranges of the template that every message in our layout shares."""
@@ -103,24 +104,43 @@ class JointStateCodec:
             time_ns, _frame_id, names, *arrays = parse_joint_state(cdr)
         except CdrError as exc:
             raise BadMessage(f"not a valid JointState ({exc})") from None
+        layout = self._layouts.get(tuple(names)) or self._layout(names)
+        given = dict(zip(self.FIELDS, arrays, strict=True))
+        columns = []
+        for field, (source, target) in zip(self.fields, layout, strict=True):
+            values = given[field]
+            if len(values) == 0:
+                values = None
+            elif len(values) != len(names):
+                raise BadMessage(f"{field} has {len(values)} entries for {len(names)} joints")
+            missing = [j for j in self.required.get(field, ()) if values is None
+                       or j not in names]
+            if missing:
+                raise BadMessage(f"no {field} for {', '.join(missing)} (joints: {names})")
+            if values is not None and len(target) == len(self.names):
+                columns.append(values[source])  # every joint there: one gather
+                continue
+            column = np.zeros(len(self.names))
+            if values is not None:
+                column[target] = values[source]
+            columns.append(column)
+        if not math.isfinite(sum(map(math.fsum, columns))):
+            self._check_finite(columns)
+        return time_ns, columns
+
+    def _layout(self, names: list[str]) -> list[tuple[list[int], list[int]]]:
+        """Per field: where our joints are in the message, and where they go in ours. Kept for
+        the next message with the same names (a node sends the same names every time)."""
         index: dict[str, int] = {}
         for i, name in enumerate(names):
             if name in index and name in self.names:
                 raise BadMessage(f"joint {name!r} appears twice in {names}")
             index[name] = i
-        given = dict(zip(self.FIELDS, arrays, strict=True))
-        columns = []
-        for field in self.fields:
-            values = given[field]
-            if values and len(values) != len(names):
-                raise BadMessage(f"{field} has {len(values)} entries for {len(names)} joints")
-            missing = [j for j in self.required.get(field, ()) if not values or j not in index]
-            if missing:
-                raise BadMessage(f"no {field} for {', '.join(missing)} (joints: {names})")
-            columns.append(np.array([values[index[j]] if values and j in index else 0.0
-                                     for j in self.names]))
-        self._check_finite(columns)
-        return time_ns, columns
+        ours = [k for k, j in enumerate(self.names) if j in index]
+        layout = [([index[self.names[k]] for k in ours], ours)] * len(self.fields)
+        if len(self._layouts) < 16:
+            self._layouts[tuple(names)] = layout
+        return layout
 
     def _check_finite(self, arrays: list[np.ndarray]) -> None:
         for field, values in zip(self.fields, arrays, strict=True):

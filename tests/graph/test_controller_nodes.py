@@ -109,3 +109,45 @@ def test_stale_state_is_reported_once_the_loop_ran_not_while_it_starts(ros_graph
     states.publish(messages.encode_state(script[1]))
     ros_graph.wait_for(lambda: any(s.level != DiagnosticStatus.ERROR for d in
                                    diagnostics[errors:] for s in d.status), 10, "the recovery")
+
+
+def test_states_of_a_plant_of_the_users_own_are_read_by_joint_name(ros_graph):
+    """A plant that publishes ordinary JointStates (another frame, its own joint order, only
+    the four measured joints, no efforts) is answered as if it had published ours."""
+    spec = CONTROLLERS["pdf"]
+    reference = sample(TrajectorySpec(profile="cyclic", cycle_period_s=0.1, cycles=1,
+                                      start_s=0.0, settle_s=0.0), PERIOD_S)
+    commands = ros_graph.subscribe(contract.COMMAND_TOPIC, JointState, raw=True)
+    states = ros_graph.publisher(contract.STATE_TOPIC, JointState)
+    ros_graph.publish_trajectory(reference)
+    ros_graph.start_controller("pdf", following_error_limit_m=0.0)
+    ros_graph.wait_for(lambda: states.get_subscription_count() >= 1, 30, "the controller")
+    measured = [contract.SCALE_2, contract.YAW, contract.SCALE_1, contract.Y]
+    script = []
+    for m in scripted_states(10):
+        position, velocity = np.zeros_like(m.position), np.zeros_like(m.velocity)
+        position[measured], velocity[measured] = m.position[measured], m.velocity[measured]
+        script.append(PlatformMeasurement(m.time_ns, position, velocity, np.zeros(2)))
+
+    def users_state(m: PlatformMeasurement) -> JointState:
+        msg = JointState(name=[contract.STATE_JOINTS[i] for i in measured],
+                         position=m.position[measured].tolist(),
+                         velocity=m.velocity[measured].tolist())
+        msg.header.stamp, msg.header.frame_id = messages.to_stamp(m.time_ns), "world"
+        return msg
+
+    def answered(k: int) -> bool:
+        return any(messages.decode_command(c)[0] == script[k].time_ns for c in commands)
+
+    deadline = time.monotonic() + 30
+    while not answered(0):
+        assert time.monotonic() < deadline, "no answer to the first state"
+        states.publish(users_state(script[0]))
+        time.sleep(0.1)
+    for k in range(1, len(script)):
+        states.publish(users_state(script[k]))
+        ros_graph.wait_for(lambda k=k: answered(k), 10, f"command {k}")
+    law = spec.build(spec.params_cls(), PERIOD_S)
+    expected = [law.compute(m, reference.sample(m.time_ns)) for m in script]
+    published = dict(map(messages.decode_command, commands))
+    assert np.array_equal(np.array([published[m.time_ns] for m in script]), np.array(expected))

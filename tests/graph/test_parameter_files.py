@@ -14,6 +14,7 @@ NODES = {
                       123.5),
     "/smc_controller": (("smc", "servo_controller", "smc"), ("k1",), 33.0),
     "/pdf_controller": (("pdf", "servo_controller", "pdf"), ("pk1v",), 1500.0),
+    "/reference": (("reference", "experiment_runner", "reference"), ("amplitude_m",), 0.02),
 }
 
 
@@ -22,8 +23,7 @@ def test_a_dump_is_complete_and_loads_back_with_params_file(ros_graph, node):
     start, changed_path, changed_value = NODES[node]
     first = ros_graph.start(*start)
     before = ros_graph.parameters(node)  # raises if any parameter has no value
-    assert any(name.startswith("design_model.") or name.startswith("platform.")
-               for name in before), "the node's own parameters are listed"
+    assert {".".join(changed_path), "use_sim_time"} <= set(before)
     dump = yaml.safe_load(ros_graph.dump_parameters(node))
     where = dump[node.lstrip("/")]["ros__parameters"]
     for group in changed_path[:-1]:
