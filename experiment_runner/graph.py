@@ -10,6 +10,7 @@ failing callback, no progress) ends the run with the bag closed and complete up 
 and a one-line reason.
 """
 import dataclasses
+import os
 import sys
 import tempfile
 import time
@@ -56,6 +57,9 @@ class RunOptions:
     compression: str = "zstd"
     show_progress: bool = True
     domain_id: int | None = None
+    # LOCALHOST: nothing of the run is discoverable from other hosts. SUBNET: a controller on
+    # another host (or network namespace) in the same domain can take part.
+    discovery_range: str = "LOCALHOST"
 
 
 @dataclass(frozen=True)
@@ -115,11 +119,14 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
     params_dir = Path(tempfile.mkdtemp(prefix="params-", dir=log_dir))
     period_ns = round(experiment.period_s * 1e9)
     with DomainLease(options.domain_id) as lease:
+        env = graph_environment(lease.domain_id, discovery_range=options.discovery_range)
+        # This process's own nodes (the hosted plant, the recorder's) discover as the graph's.
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
         if options.show_progress:
             print(f"[{experiment.name}] ROS domain {lease.domain_id}; to watch: "
-                  f"ROS_DOMAIN_ID={lease.domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST "
-                  f"ros2 topic echo {contract.STATE_TOPIC}", file=sys.stderr, flush=True)
-        env = graph_environment(lease.domain_id)
+                  f"ROS_DOMAIN_ID={lease.domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE="
+                  f"{options.discovery_range} ros2 topic echo {contract.STATE_TOPIC}",
+                  file=sys.stderr, flush=True)
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=lease.domain_id)
         processes: list[NodeProcess] = []

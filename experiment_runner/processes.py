@@ -64,12 +64,19 @@ def with_own_prefix(env: dict[str, str]) -> dict[str, str]:
     return env
 
 
-def graph_environment(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment of every process of one graph: its domain, localhost-only discovery,
-    and this install's prefix on AMENT_PREFIX_PATH."""
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET")  # ROS_AUTOMATIC_DISCOVERY_RANGE's we run with
+
+
+def graph_environment(domain_id: int, base: dict[str, str] | None = None,
+                      discovery_range: str = "LOCALHOST") -> dict[str, str]:
+    """The environment of every process of one graph: its domain, its discovery range
+    (localhost-only unless a graph across hosts asks for SUBNET), and this install's prefix on
+    AMENT_PREFIX_PATH."""
+    if discovery_range not in DISCOVERY_RANGES:
+        raise GraphError(f"discovery range {discovery_range!r}: one of {DISCOVERY_RANGES}")
     env = with_own_prefix(dict(os.environ if base is None else base))
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env["PYTHONUNBUFFERED"] = "1"
     return env

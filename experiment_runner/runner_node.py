@@ -23,7 +23,7 @@ import yaml
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC, iter_messages
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
-from experiment_runner.processes import GraphError
+from experiment_runner.processes import DISCOVERY_RANGES, GraphError
 
 MAX_DOMAIN_ID = 232  # the highest whose ports Fast DDS can compute (ROS 2's domain ID docs)
 
@@ -77,6 +77,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--domain", type=int, metavar="ID",
                    help="the ROS domain to run in (leased: refused while another run holds it);"
                         " default: a free one, printed at start")
+    p.add_argument("--discovery-range", choices=DISCOVERY_RANGES, default="LOCALHOST",
+                   help="ROS_AUTOMATIC_DISCOVERY_RANGE of the run's nodes: SUBNET lets a "
+                        "controller on another host in the same domain take part")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--print-config", action="store_true",
                    help="print the complete configuration as JSON and exit")
@@ -104,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     output = Path(args.output)
     options = RunOptions(compression=args.compression, show_progress=not args.quiet,
-                         domain_id=args.domain)
+                         domain_id=args.domain, discovery_range=args.discovery_range)
     try:
         result = run_experiment(experiment, output / "bags" / experiment.name,
                                 output / "logs" / experiment.name, options)
