@@ -25,7 +25,10 @@ from servo_controller.registry import CONTROLLERS, NODE_PARAMETERS, ControllerSp
 @dataclass(frozen=True)
 class Experiment:
     name: str
-    controller: str = "pdf"  # a name from servo_controller.registry, or "external"
+    # A name from servo_controller.registry; "external": a user's executable the runner starts;
+    # "remote": a controller started by someone else (another host, by hand), which the runner
+    # only waits for in its domain.
+    controller: str = "pdf"
     plant: PlantConfig = field(default_factory=PlantConfig)
     controller_parameters: dict[str, Any] = field(default_factory=dict)
     trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
@@ -40,10 +43,10 @@ class Experiment:
             if not (self.external_package and self.external_executable):
                 raise ValueError("controller: 'external' needs external_package and "
                                  "external_executable")
-        elif self.controller not in CONTROLLERS:
+        elif self.controller not in CONTROLLERS and self.controller != "remote":
             raise ValueError(f"controller: unknown controller {self.controller!r}; known: "
-                             f"{', '.join(sorted(CONTROLLERS))}, external")
-        else:
+                             f"{', '.join(sorted(CONTROLLERS))}, external, remote")
+        elif self.spec is not None:
             self.controller_config()  # raises ValueError naming a bad parameter
         self.check_reference()
 

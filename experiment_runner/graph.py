@@ -157,10 +157,11 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             package, executable = ((experiment.spec.package, experiment.spec.executable)
                                    if experiment.spec else
                                    (experiment.external_package, experiment.external_executable))
-            processes.append(start_node(
-                "controller", package, executable, env, log_dir,
-                write_parameters_file(params_dir / "controller.yaml",
-                                      experiment.controller_ros_parameters())))
+            if experiment.controller != "remote":  # a remote one is started by its user
+                processes.append(start_node(
+                    "controller", package, executable, env, log_dir,
+                    write_parameters_file(params_dir / "controller.yaml",
+                                          experiment.controller_ros_parameters())))
             plant = _hosted_plant(context, recorder.record_step, write_parameters_file(
                 params_dir / "plant.yaml", experiment.plant_parameters()))
             executor.add_node(plant)

@@ -16,7 +16,7 @@ def run_in_process(experiment: Experiment,
                    progress: Callable[[int, int], None] | None = None) -> RunRecord:
     """Run ``experiment`` for its number of steps; the result has a bag's layout."""
     if experiment.spec is None:
-        raise ValueError("controller: an external controller runs only in the graph")
+        raise ValueError(f"controller: {experiment.controller!r} runs only in the graph")
     steps = experiment.steps
     machine = experiment.plant.build_machine()
     law = experiment.spec.build(experiment.controller_config(), experiment.period_s)

@@ -68,7 +68,9 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--experiment", help="experiment YAML file")
     p.add_argument("--repeat", help="a bag recorded by this runner: run its configuration again")
-    p.add_argument("--controller", help="smc, pdf, or external (overrides the file)")
+    p.add_argument("--controller", help="smc, pdf, external (an executable of yours the runner "
+                   "starts) or remote (started elsewhere: the runner waits for it in its "
+                   "domain); overrides the file")
     p.add_argument("--name", help="experiment name (the bag's folder name)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override one setting, e.g. plant.drive.force_limit_n=200")

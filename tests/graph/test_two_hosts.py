@@ -4,8 +4,9 @@ UDP only (no shared memory between the two). Lockstep over the link gives the ba
 one-host run, byte for byte.
 
 Needs root (network namespaces); where they cannot be made the test is skipped, saying why.
-The addresses are from 198.18.0.0/15, the block set aside for network tests (RFC 2544), on a
-link that exists only inside the two namespaces.
+The controller is started as its user would on the second host, and the runner is told
+``--controller remote``. The addresses are from 198.18.0.0/15, the block set aside for network
+tests (RFC 2544), on a link that exists only inside the two namespaces.
 """
 import json
 import os
@@ -17,8 +18,13 @@ import pytest
 from test_lockstep_graph import payload_digests
 
 from experiment_runner.bag.reader import iter_messages
-from experiment_runner.processes import resolve_executable
-from experiment_runner.testing import install_executable, run_experiment_runner
+from experiment_runner.processes import (
+    DomainLease,
+    NodeProcess,
+    graph_environment,
+    resolve_executable,
+)
+from experiment_runner.testing import run_experiment_runner
 
 pytestmark = pytest.mark.graph
 
@@ -68,19 +74,22 @@ def test_the_graph_split_across_two_hosts_records_the_one_host_bag(two_hosts, tm
     one_host = run_experiment_runner(["--controller", "pdf", "--name", "run", *MOVE,
                                       "--output", str(tmp_path / "one"), "--quiet"])
     assert one_host.returncode == 0, one_host.stderr
-    pdf = resolve_executable("servo_controller", "pdf")
-    prefix = install_executable(tmp_path / "install", "on_host_b", "pdf",
-                                ["ip", "netns", "exec", host_b, str(pdf)])
-    env = dict(os.environ, **UDP_ONLY)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(filter(None, [str(prefix),
-                                                             env.get("AMENT_PREFIX_PATH")]))
-    runner = Path(sys.prefix) / "bin" / "experiment-runner"
-    split = subprocess.run(
-        ["ip", "netns", "exec", host_a, str(runner), "--discovery-range", "SUBNET",
-         "--controller", "external", "--set", "external_package=on_host_b",
-         "--set", "external_executable=pdf", "--name", "run", *MOVE,
-         "--output", str(tmp_path / "two"), "--quiet"],
-        env=env, capture_output=True, text=True, timeout=300)
+    with DomainLease() as lease:  # a free domain, used by the runner once released
+        domain = lease.domain_id
+    env = dict(graph_environment(domain, discovery_range="SUBNET"), **UDP_ONLY)
+    log = open(tmp_path / "controller.log", "wb")
+    controller = NodeProcess("controller on host b", subprocess.Popen(  # as its user starts it
+        ["ip", "netns", "exec", host_b, str(resolve_executable("servo_controller", "pdf")),
+         "--ros-args", "-p", "period_s:=0.001"], env=env, stdout=log,
+        stderr=subprocess.STDOUT, start_new_session=True), tmp_path / "controller.log", log)
+    try:
+        split = subprocess.run(
+            ["ip", "netns", "exec", host_a, str(Path(sys.prefix) / "bin/experiment-runner"),
+             "--domain", str(domain), "--discovery-range", "SUBNET", "--controller", "remote",
+             "--name", "run", *MOVE, "--output", str(tmp_path / "two"), "--quiet"],
+            env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        assert controller.stop() == 0, controller.log_tail()
     assert split.returncode == 0, split.stderr
     steps = len(list(iter_messages(tmp_path / "two/bags/run", ["/servo/command"])))
     received = json.loads(subprocess.run(["ip", "-n", host_a, "-j", "-s", "link", "show"],
