@@ -126,21 +126,47 @@ class Experiment:
 
     @classmethod
     def from_file(cls, path: Path) -> "Experiment":
-        try:
-            data = yaml.safe_load(Path(path).read_text())
-        except OSError as exc:
-            raise ValueError(f"{path}: cannot read the experiment file ({exc.strerror})") from None
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{path}: not valid YAML ({exc})".replace("\n", " ")) from None
-        if not isinstance(data, dict):
-            raise ValueError(f"{path}: an experiment file must be a mapping")
-        try:
-            return cls.from_dict(data)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
+        return from_yaml_file(cls.from_dict, path, "experiment")
 
     def with_changes(self, **changes: Any) -> "Experiment":
         return dataclasses.replace(self, **changes)
+
+
+def from_yaml_file(build, path: Path, kind: str):
+    """``build(mapping)`` of a YAML file; a ValueError that names the file for any problem."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the {kind} file ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({exc})".replace("\n", " ")) from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: {'an' if kind[0] in 'aeiou' else 'a'} {kind} file must be "
+                         "a mapping")
+    try:
+        return build(data)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+SECTIONS = ("plant", "controller_parameters", "trajectory")  # the nested parts of an experiment
+
+
+def set_setting(data: dict, dotted: str, value: Any) -> None:
+    """Set one setting of an experiment's dict by its ``--set`` name (``plant.drive.x``)."""
+    section, _, rest = dotted.partition(".")
+    if not rest or section not in SECTIONS:
+        data[dotted] = value
+        return
+    data.setdefault(section, {})
+    data[section][rest] = value
+
+
+def setting_names(experiment: Experiment) -> set[str]:
+    """Every ``--set`` name the experiment has (its complete configuration's keys)."""
+    complete = experiment.to_dict()
+    names = {key for key in complete if key not in SECTIONS}
+    return names | {f"{section}.{key}" for section in SECTIONS for key in complete[section]}
 
 
 def versions() -> dict[str, str]:

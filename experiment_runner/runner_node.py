@@ -21,19 +21,9 @@ from pathlib import Path
 import yaml
 
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC, iter_messages
-from experiment_runner.experiment import Experiment
+from experiment_runner.experiment import Experiment, set_setting
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import GraphError
-
-
-def _assign(data: dict, dotted: str, text: str) -> None:
-    """``--set a.b.c=value``: value parsed as YAML (numbers, booleans, lists)."""
-    key, _, rest = dotted.partition(".")
-    if not rest or key not in ("plant", "controller_parameters", "trajectory"):
-        data[dotted] = yaml.safe_load(text)
-        return
-    data.setdefault(key, {})
-    data[key][rest] = yaml.safe_load(text)
 
 
 def configuration_of(bag: Path) -> dict:
@@ -57,7 +47,8 @@ def build_experiment(args: argparse.Namespace) -> Experiment:
     for item in args.set or []:
         if "=" not in item:
             raise ValueError(f"--set {item}: expected key=value")
-        _assign(data, *item.split("=", 1))
+        key, text = item.split("=", 1)
+        set_setting(data, key, yaml.safe_load(text))  # YAML: numbers, booleans, lists
     return Experiment.from_dict(data)
 
 
