@@ -11,7 +11,7 @@ from experiment_runner.processes import graph_environment
 EXECUTABLES = {"platform_sim": ["plant"], "servo_controller": ["smc", "pdf"],
                "experiment_runner": ["runner", "analyse", "player", "repair", "identify_plant",
                                      "design_smc", "reduce_to_pdf", "frequency_response",
-                                     "servo_design_chain"]}
+                                     "servo_design_chain", "sweep"]}
 
 
 @pytest.mark.parametrize("package", sorted(EXECUTABLES))
