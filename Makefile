@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv run test test-fast bench lint clean
+.PHONY: venv run study test test-fast bench lint clean
 
 venv: $(STAMP)
 
@@ -18,6 +18,10 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	$(VENV)/bin/run-paper-experiments --results results
+
+# The robustness study at full size (make run does a smaller one), then the report again.
+study: $(STAMP)
+	$(VENV)/bin/robustness-study --full --results results
 
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider tests

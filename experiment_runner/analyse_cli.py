@@ -25,7 +25,7 @@ import numpy as np
 
 from experiment_runner import paper
 from experiment_runner.analysis import claims as paper_claims
-from experiment_runner.analysis import figures
+from experiment_runner.analysis import figures, robustness
 from experiment_runner.analysis.metrics import (
     DEFAULT_VIBRATION_BAND_HZ,
     RunArrays,
@@ -281,6 +281,7 @@ def build_report(results_dir: Path) -> ReportOutcome:
     with report.open("a", encoding="utf-8") as stream:
         stream.write("\n" + "\n".join(_setup_section(settings, statuses,
                                                      ran.get("budget", 1.0))))
+        stream.write("\n".join(robustness.report_section(results_dir)))
     return ReportOutcome(report, metrics, paper_claims.evaluate_claims(claims, measured),
                          failed)
 

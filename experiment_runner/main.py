@@ -20,6 +20,7 @@ ran and marks the failed one); 2 invalid arguments.
 import argparse
 import dataclasses
 import json
+import os
 import shutil
 import sys
 import time
@@ -27,10 +28,11 @@ from pathlib import Path
 
 from experiment_runner import paper
 from experiment_runner.analyse_cli import RUNS_FILE, build_report, claims_summary
+from experiment_runner.analysis import robustness
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import GraphError
 
-OWNED_DIRECTORIES = ("bags", "logs", "figures")
+OWNED_DIRECTORIES = ("bags", "logs", "figures", robustness.STUDY_DIRECTORY)
 OWNED_FILES = ("report.md", "metrics.json", RUNS_FILE)
 
 
@@ -94,6 +96,10 @@ def parser() -> argparse.ArgumentParser:
                         "4 minutes on 2 cores)")
     p.add_argument("--set", action="append", default=[], metavar="SETTING=VALUE",
                    help="change one PaperSettings field, e.g. cycles=3 or step_amplitude_m=0.005")
+    p.add_argument("--study-points", type=int, default=robustness.StudySize().monte_carlo_points,
+                   help="Monte Carlo points per controller of the robustness study, run "
+                        "in-process on every core after the graph runs unless --only is given "
+                        "(0: no study; `robustness-study --full` runs the full size)")
     p.add_argument("--list", action="store_true", help="list the experiments and exit")
     p.add_argument("--quiet", action="store_true", help="no per-second progress lines")
     return p
@@ -102,6 +108,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
+        if args.study_points < 0:
+            raise ValueError(f"--study-points: must be at least 0, got {args.study_points}")
         if any("=" not in item for item in args.set):
             raise ValueError("--set needs SETTING=VALUE")
         overrides = dict(item.split("=", 1) for item in args.set)
@@ -141,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{index + 1}/{len(recipes)}] {recipe.name}: {result.steps} steps in "
               f"{result.wall_s:.1f} s", flush=True)
     _write_runs(results, settings, args.budget, statuses)
+    if args.study_points > 0 and not args.only:
+        robustness.run_study(results, robustness.StudySize(args.study_points),
+                             workers=len(os.sched_getaffinity(0)), show_progress=not args.quiet)
     print(f"analysing {sum(s['status'] == 'completed' for s in statuses.values())} bags",
           flush=True)
     outcome = build_report(results)
