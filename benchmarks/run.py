@@ -3,11 +3,12 @@
 (a) a bare rclpy ping-pong of the graph's per-step messages (the limit of a lockstep step);
 (b) the lockstep graph's cost per step, high-fidelity plant and PDF at 1 ms, without and with
 recording; (c) the same experiment in-process; (d) the recorder alone (the plant's tap into the
-ledger and the bag writer); (e) the analysis of a recorded 60 s bag, in its own process; and the
-peak memory of every process, for a 60 s experiment. The machine's load drifts (other jobs, CPU
-frequency), so (a) and (b) are measured in interleaved rounds: each round's ratios compare
-neighbours in time, and the median over rounds is reported. Printed, and written to
-results/bench.json.
+ledger and the bag writer); (e) the analysis of a recorded 60 s bag, in its own process; the
+peak memory of every process, for a 60 s experiment; and (f) run-sweep's points per second on
+1 and 2 local workers and their ratio (benchmarks/sweep_throughput.py). The machine's load
+drifts (other jobs, CPU frequency), so (a) and (b) are measured in interleaved rounds: each
+round's ratios compare neighbours in time, and the median over rounds is reported. Printed, and
+written to results/bench.json.
 """
 import argparse
 import json
@@ -22,6 +23,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 
+from benchmarks import sweep_throughput
 from experiment_runner.bag.writer import BagWriter
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
@@ -179,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
         out["d_recorder_msgs_per_s"] = recorder_messages_per_s(100_000, work)
         print(f"(e) analysis of the {args.memory_seconds:g} s bag ...", flush=True)
         out["e_analysis"] = analysis(long_run.bag)
+        print("(f) sweep throughput on 1 and 2 workers ...", flush=True)
+        out["f_sweep"] = sweep_throughput.measure()
     step_s = e.period_s
     out["real_time_factors"] = {
         "graph": step_s / (out["b_graph_us"] * 1e-6),
