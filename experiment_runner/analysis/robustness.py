@@ -218,7 +218,7 @@ def report_section(results_dir: Path) -> list[str]:
               if (root / name / "sweep.csv").is_file()}
     if not tables:
         return []
-    lines = ["## Robustness (sweeps)", "",
+    lines = ["", "## Robustness (sweeps)", "",
              __doc__.split("\n\n")[1].strip(), ""]
     monte_carlo = {name: tables[name] for name in MONTE_CARLO if name in tables}
     drawn = []
