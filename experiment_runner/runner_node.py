@@ -21,21 +21,11 @@ from pathlib import Path
 import yaml
 
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC, iter_messages
-from experiment_runner.experiment import Experiment
+from experiment_runner.experiment import Experiment, set_setting
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import DISCOVERY_RANGES, GraphError
 
 MAX_DOMAIN_ID = 232  # the highest whose ports Fast DDS can compute (ROS 2's domain ID docs)
-
-
-def _assign(data: dict, dotted: str, text: str) -> None:
-    """``--set a.b.c=value``: value parsed as YAML (numbers, booleans, lists)."""
-    key, _, rest = dotted.partition(".")
-    if not rest or key not in ("plant", "controller_parameters", "trajectory"):
-        data[dotted] = yaml.safe_load(text)
-        return
-    data.setdefault(key, {})
-    data[key][rest] = yaml.safe_load(text)
 
 
 def configuration_of(bag: Path) -> dict:
@@ -59,7 +49,8 @@ def build_experiment(args: argparse.Namespace) -> Experiment:
     for item in args.set or []:
         if "=" not in item:
             raise ValueError(f"--set {item}: expected key=value")
-        _assign(data, *item.split("=", 1))
+        key, text = item.split("=", 1)
+        set_setting(data, key, yaml.safe_load(text))  # YAML: numbers, booleans, lists
     return Experiment.from_dict(data)
 
 
