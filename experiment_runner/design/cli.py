@@ -25,7 +25,9 @@ from experiment_runner.design import figures
 from experiment_runner.design.excitation import (
     DEFAULT_EXCITATION,
     check_excitation,
+    check_excitation_run,
     excitation_experiment,
+    stabilising_hold,
 )
 from experiment_runner.design.files import (
     design_model_of,
@@ -93,12 +95,16 @@ def identify_run(record: RunRecord, output: Path, figures_dir: Path | None = Non
 
     The run's configuration gives the drive, the excitation and (unless ``geometry``) the
     geometry; its plant's own values are printed beside the estimates, as the truth of a
-    simulated run (identification never reads them).
+    simulated run (identification never reads them). ValueError for a run whose hold diverged
+    or saturated (``check_excitation_run``).
     """
     experiment = Experiment.from_dict(record.configuration["experiment"])
     plant = experiment.plant
     geometry = geometry or geometry_only(plant.platform)
     data = run_data(record)
+    problems = check_excitation_run(experiment, data)
+    if problems:
+        raise ValueError("the excitation run's data are refused: " + "; ".join(problems))
     identification = identify_plant(data, geometry, bands_hz)
     responses = plant_frequency_responses(data, geometry)
     resonances = {channel: resonance_frequencies_hz(r.frequency_hz, r.magnitude, channel)
@@ -243,14 +249,17 @@ def design_chain(output: Path, plant: PlantConfig, pdf_period_s: float,
                  boundary_layer=(0.112, 0.1)) -> ChainResult:
     """Excite (through the graph), identify, synthesise, reduce, lower: the whole workflow.
 
-    The excitation runs on ``plant``; the PDF is lowered on the same plant sampled at
-    ``pdf_period_s`` (the drive's period, which need not be the excitation's).
+    The excitation runs on ``plant`` with the hold ``stabilising_hold`` picks for it; the PDF
+    is lowered on the same plant sampled at ``pdf_period_s`` (the drive's period, which need
+    not be the excitation's).
     """
     excitation = (DEFAULT_EXCITATION if duration_s is None
                   else dataclasses.replace(DEFAULT_EXCITATION, duration_s=duration_s))
     excitation = dataclasses.replace(
         excitation, f1_hz=min(excitation.f1_hz, 0.3 / plant.loop.period_s))
-    experiment = excitation_experiment("identification", plant, excitation)
+    hold, choice = stabilising_hold(plant, excitation)
+    print(choice)
+    experiment = excitation_experiment("identification", plant, excitation, hold)
     problems = check_excitation(experiment)
     if problems:
         raise ValueError("the excitation experiment: " + "; ".join(problems))
@@ -262,8 +271,7 @@ def design_chain(output: Path, plant: PlantConfig, pdf_period_s: float,
     smc = synthesise(output / "params.yaml", poles, gains, boundary_layer,
                      output / "smc.yaml")
     print("\n== reduction to PDF and gain lowering")
-    target = dataclasses.replace(plant, loop=dataclasses.replace(plant.loop,
-                                                                 period_s=pdf_period_s))
+    target = with_period(plant, pdf_period_s)
     reduction = reduce_and_lower(output / "smc.yaml", target, output / "pdf.yaml",
                                  figures_dir=output / "figures")
     result = ChainResult(identification, smc, reduction)
@@ -354,6 +362,11 @@ def load_bag(path: Path) -> RunRecord:
     return record
 
 
+def with_period(plant: PlantConfig, period_s: float) -> PlantConfig:
+    """``plant`` run at another control period."""
+    return dataclasses.replace(plant, loop=dataclasses.replace(plant.loop, period_s=period_s))
+
+
 def plant_of(path: Path | None) -> PlantConfig:
     """The plant configuration of an experiment file or of a bag's configuration."""
     if path is None:
@@ -418,8 +431,7 @@ def reduce_main(argv: list[str] | None = None) -> int:
     def body(args: argparse.Namespace) -> None:
         plant = plant_of(args.plant)
         if args.period:
-            plant = dataclasses.replace(plant, loop=dataclasses.replace(
-                plant.loop, period_s=args.period))
+            plant = with_period(plant, args.period)
         reduce_and_lower(args.smc, plant, args.output, args.factors, args.factor,
                          args.delay_periods, args.figures)
     return _command(p.parse_args, body, argv)
@@ -429,10 +441,13 @@ def chain_main(argv: list[str] | None = None) -> int:
     p = _parser("servo-design-chain", "Excite, identify, synthesise, reduce and lower: the"
                 " paper's workflow in one command.")
     p.add_argument("--output", type=Path, required=True, help="folder for bags and files")
-    p.add_argument("--fidelity", default="high_fidelity", choices=("analytical",
-                                                                    "high_fidelity"))
-    p.add_argument("--period", type=float, default=1e-3,
-                   help="control period of the excitation run (s)")
+    p.add_argument("--plant", type=Path, help="experiment file or bag whose plant (platform,"
+                   " drive, fidelity, period) to excite (default: ours)")
+    p.add_argument("--fidelity", choices=("analytical", "high_fidelity"),
+                   help="the plant model (default: the --plant file's, else high_fidelity)")
+    p.add_argument("--period", type=float,
+                   help="control period of the excitation run (s; default: the --plant"
+                   " file's, else 1 ms)")
     p.add_argument("--pdf-period", type=float, default=1e-3,
                    help="the drive's period the PDF gains are lowered at (s)")
     p.add_argument("--duration", type=float, help="excitation length (s; default"
@@ -441,7 +456,11 @@ def chain_main(argv: list[str] | None = None) -> int:
                    help="run the excitation without ROS (no bag; for quick studies)")
 
     def body(args: argparse.Namespace) -> None:
-        plant = PlantConfig(fidelity=args.fidelity, loop=LoopConfig(period_s=args.period))
+        plant = plant_of(args.plant)
+        if args.fidelity:
+            plant = dataclasses.replace(plant, fidelity=args.fidelity)
+        if args.period:
+            plant = with_period(plant, args.period)
         design_chain(args.output, plant, args.pdf_period, args.in_process, args.duration)
     return _command(p.parse_args, body, argv)
 
