@@ -1,0 +1,159 @@
+"""The design chain on plants unlike ours: each drawn here from the defaults by random factors
+(lighter and heavier, softer and stiffer bearings, other block and motor layouts, payloads,
+both fidelities), excited with the hold the chain picks for it and identified within 2 %; and
+a plant on which the default hold grows, which the checks refuse before and after the run."""
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy import optimize
+
+from experiment_runner.design.cli import design_chain, identify_run
+from experiment_runner.design.excitation import (
+    DEFAULT_EXCITATION,
+    check_excitation,
+    check_excitation_run,
+    check_hold,
+    excitation_experiment,
+    run_length_s,
+    stabilising_hold,
+    stabilising_loop,
+)
+from experiment_runner.design.identify import run_data
+from experiment_runner.inprocess import run_in_process
+from platform_sim.config import PlantConfig
+from platform_sim.model.parameters import DriveParameters, PlatformParameters
+
+OURS = PlatformParameters()
+RNG = np.random.default_rng(20261217)
+
+
+@dataclasses.dataclass(frozen=True)
+class Draw:
+    """Ranges (low, high) of the factors on our plant's values; the payload in kg."""
+
+    size: tuple[float, float] = (1.0, 1.0)  # plate lengths: mass ~ size^2, Iz ~ size^4
+    stiffness: tuple[float, float] = (1.0, 1.0)  # lateral and vertical, every block
+    damping: tuple[float, float] = (1.0, 1.0)  # lateral and vertical, every block
+    payload_kg: tuple[float, float] = (0.0, 0.0)
+    blocks: tuple[float, float] = (1.0, 1.0)  # rail and block half-spans
+    block_offsets: tuple[float, float] = (1.0, 1.0)  # xc, yc (negative: the other side)
+    motors: tuple[float, float] = (1.0, 1.0)  # d1, d2
+
+    def platform(self, rng: np.random.Generator) -> PlatformParameters:
+        def factor(name: str) -> float:
+            return float(rng.uniform(*getattr(self, name)))
+
+        size, stiffness, damping, blocks, offsets, motors = (factor(n) for n in (
+            "size", "stiffness", "damping", "blocks", "block_offsets", "motors"))
+        aspect, skew = float(rng.uniform(0.9, 1.1)), float(rng.uniform(0.8, 1.2))
+        return dataclasses.replace(
+            OURS, plate_length_x_m=OURS.plate_length_x_m * size,
+            plate_length_y_m=OURS.plate_length_y_m * size * aspect,
+            payload_mass_kg=float(rng.uniform(*self.payload_kg)),
+            lateral_stiffness_n_m=OURS.lateral_stiffness_n_m * stiffness,
+            vertical_stiffness_n_m=OURS.vertical_stiffness_n_m * stiffness,
+            lateral_damping_n_s_m=OURS.lateral_damping_n_s_m * damping,
+            vertical_damping_n_s_m=OURS.vertical_damping_n_s_m * damping,
+            block_half_span_x_m=OURS.block_half_span_x_m * blocks,
+            block_half_span_y_m=OURS.block_half_span_y_m * blocks * aspect,
+            block_centre_offset_x_m=OURS.block_centre_offset_x_m * offsets,
+            block_centre_offset_y_m=OURS.block_centre_offset_y_m * offsets * skew,
+            d1_m=OURS.d1_m * motors, d2_m=OURS.d2_m * motors * skew)
+
+
+PLANTS = {
+    "light_soft_analytical": ("analytical", Draw(
+        size=(0.65, 0.75), stiffness=(0.3, 0.5), payload_kg=(0.3, 1.0), blocks=(0.8, 0.9),
+        block_offsets=(-2.0, -1.0), motors=(0.75, 0.85))),
+    "heavy_stiff_analytical": ("analytical", Draw(
+        size=(1.3, 1.5), stiffness=(2.0, 3.0), payload_kg=(3.0, 6.0), blocks=(1.1, 1.3),
+        block_offsets=(1.5, 2.5), motors=(1.2, 1.4))),
+    "heavy_stiff_high_fidelity": ("high_fidelity", Draw(
+        size=(1.3, 1.5), stiffness=(2.0, 3.0), payload_kg=(3.0, 6.0), blocks=(1.1, 1.3),
+        block_offsets=(-2.5, -1.5), motors=(1.2, 1.4))),
+    "light_soft_high_fidelity": ("high_fidelity", Draw(
+        size=(0.65, 0.75), stiffness=(0.3, 0.5), damping=(0.2, 0.4), payload_kg=(0.3, 1.0),
+        blocks=(0.8, 0.9), block_offsets=(1.0, 2.0), motors=(0.75, 0.85))),
+    # bearings stiff and hardly damped, motors far apart: the default hold's lag makes the
+    # yaw mode grow, and the chain must lower the gains
+    "undamped_stiff_high_fidelity": ("high_fidelity", Draw(
+        size=(0.95, 1.05), stiffness=(2.2, 2.8), damping=(0.015, 0.025), payload_kg=(0.5, 1.5),
+        motors=(1.7, 1.9))),
+}
+DRAWN = {name: PlantConfig(fidelity=fidelity, platform=draw.platform(RNG))
+         for name, (fidelity, draw) in PLANTS.items()}
+
+
+def test_the_drawn_plants_are_far_from_ours():
+    masses = np.array([plant.platform.mass_kg for plant in DRAWN.values()]) / OURS.mass_kg
+    stiffnesses = np.array([plant.platform.k_e for plant in DRAWN.values()]) / OURS.k_e
+    assert masses.min() < 0.6 and masses.max() > 2.0
+    assert stiffnesses.min() < 0.5 and stiffnesses.max() > 2.0
+    assert not any(0.8 < m < 1.25 and 0.8 < k < 1.25
+                   for m, k in zip(masses, stiffnesses, strict=True))
+
+
+@pytest.mark.parametrize("name", list(PLANTS))
+def test_the_chain_identifies_mass_and_yaw_stiffness_within_2_percent(name, tmp_path):
+    plant = DRAWN[name]
+    chain = design_chain(tmp_path, plant, plant.loop.period_s, in_process=True)
+    estimates, truth = chain.identification.identification.estimates, chain.identification.truth
+    for parameter in ("mass_kg", "k_e"):
+        assert estimates[parameter].value == pytest.approx(truth[parameter], rel=0.02), parameter
+
+
+def test_the_chain_lowers_the_hold_where_the_default_one_grows():
+    plant = DRAWN["undamped_stiff_high_fidelity"]
+    default = stabilising_loop(plant.loop.period_s)
+    run_s = run_length_s(DEFAULT_EXCITATION)
+    assert not check_hold(default, plant, run_s).decays
+    hold, choice = stabilising_hold(plant)
+    assert hold.pk1v < default.pk1v and hold.pk2v / hold.pk1v == pytest.approx(
+        default.pk2v / default.pk1v)
+    assert check_hold(hold, plant, run_s).decays
+    assert "lowered by" in choice
+    assert check_excitation(excitation_experiment("lowered", plant, loop=hold)) == []
+    assert "does not decay" in " ".join(check_excitation(excitation_experiment("default",
+                                                                               plant)))
+
+
+def growing_plant(rng: np.random.Generator) -> PlantConfig:
+    """An analytical plant with another mass, inertia and block layout, its bearing stiffness
+    set where the default hold's sampled loop grows twenty-fold over the 4 s excitation."""
+    platform = Draw(size=(1.05, 1.15), payload_kg=(1.0, 2.0), blocks=(1.1, 1.2),
+                    block_offsets=(-2.0, -1.0), motors=(1.1, 1.2)).platform(rng)
+    period = PlantConfig().loop.period_s
+    target = 20.0 ** (period / DEFAULT_EXCITATION.duration_s)
+
+    def plant(stiffness: float) -> PlantConfig:
+        return PlantConfig(fidelity="analytical", platform=dataclasses.replace(
+            platform, lateral_stiffness_n_m=platform.lateral_stiffness_n_m * stiffness))
+
+    def excess(stiffness: float) -> float:
+        return check_hold(stabilising_loop(period), plant(stiffness), 1.0).spectral_radius - target
+
+    return plant(optimize.brentq(excess, 1.0, 4.0, xtol=1e-6))
+
+
+def test_the_checks_refuse_a_hold_that_grows_before_and_after_the_run(tmp_path):
+    plant = growing_plant(RNG)
+    experiment = excitation_experiment("growing", plant)
+    hold = check_hold(experiment.controller_config(), plant, run_length_s(DEFAULT_EXCITATION))
+    assert 1.0 < hold.spectral_radius < 1.001 and 200.0 < hold.frequency_hz < 400.0
+    assert any("does not decay" in problem for problem in check_excitation(experiment))
+    with pytest.raises(ValueError, match="no stabilising hold"):
+        stabilising_hold(plant)
+    record = run_in_process(experiment)  # run anyway: the data show the growth
+    problems = check_excitation_run(experiment, run_data(record))
+    assert any("yaw grew" in problem for problem in problems), problems
+    with pytest.raises(ValueError, match="refused"):
+        identify_run(record, tmp_path / "params.yaml")
+
+
+def test_the_run_watch_refuses_a_saturated_force():
+    plant = PlantConfig(drive=DriveParameters(force_limit_n=0.8 * DEFAULT_EXCITATION.amplitude))
+    experiment = excitation_experiment("saturating", plant)
+    assert any("force limit" in problem for problem in check_excitation(experiment))
+    problems = check_excitation_run(experiment, run_data(run_in_process(experiment)))
+    assert any("limit" in problem for problem in problems), problems
