@@ -3,9 +3,15 @@
 both fidelities), excited with the hold the chain picks for it and identified within 2 %; and
 a plant on which the default hold grows, which the checks refuse before and after the run."""
 import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from scipy import optimize
 
 from experiment_runner.design.cli import design_chain, identify_run
@@ -20,12 +26,13 @@ from experiment_runner.design.excitation import (
     stabilising_loop,
 )
 from experiment_runner.design.identify import run_data
+from experiment_runner.experiment import Experiment
 from experiment_runner.inprocess import run_in_process
 from platform_sim.config import PlantConfig
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
 
 OURS = PlatformParameters()
-RNG = np.random.default_rng(20261217)
+SEED = 20261217
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +88,9 @@ PLANTS = {
         size=(0.95, 1.05), stiffness=(2.2, 2.8), damping=(0.015, 0.025), payload_kg=(0.5, 1.5),
         motors=(1.7, 1.9))),
 }
+THROUGH_THE_GRAPH = "undamped_stiff_high_fidelity"
+"""The plant the graph test runs the chain command on (in-process, only its hold is checked)."""
+RNG = np.random.default_rng(SEED)
 DRAWN = {name: PlantConfig(fidelity=fidelity, platform=draw.platform(RNG))
          for name, (fidelity, draw) in PLANTS.items()}
 
@@ -94,7 +104,7 @@ def test_the_drawn_plants_are_far_from_ours():
                    for m, k in zip(masses, stiffnesses, strict=True))
 
 
-@pytest.mark.parametrize("name", list(PLANTS))
+@pytest.mark.parametrize("name", [name for name in PLANTS if name != THROUGH_THE_GRAPH])
 def test_the_chain_identifies_mass_and_yaw_stiffness_within_2_percent(name, tmp_path):
     plant = DRAWN[name]
     chain = design_chain(tmp_path, plant, plant.loop.period_s, in_process=True)
@@ -104,7 +114,7 @@ def test_the_chain_identifies_mass_and_yaw_stiffness_within_2_percent(name, tmp_
 
 
 def test_the_chain_lowers_the_hold_where_the_default_one_grows():
-    plant = DRAWN["undamped_stiff_high_fidelity"]
+    plant = DRAWN[THROUGH_THE_GRAPH]
     default = stabilising_loop(plant.loop.period_s)
     run_s = run_length_s(DEFAULT_EXCITATION)
     assert not check_hold(default, plant, run_s).decays
@@ -116,6 +126,29 @@ def test_the_chain_lowers_the_hold_where_the_default_one_grows():
     assert check_excitation(excitation_experiment("lowered", plant, loop=hold)) == []
     assert "does not decay" in " ".join(check_excitation(excitation_experiment("default",
                                                                                plant)))
+
+
+@pytest.mark.graph
+def test_the_chain_command_through_the_graph_lowers_the_hold_and_identifies(tmp_path):
+    """servo-design-chain --plant on a file holding the drawn plant: the bag's data pass
+    the watch and give mass and yaw stiffness within 2 %."""
+    plant_file = tmp_path / "plant.yaml"
+    plant_file.write_text(yaml.safe_dump(Experiment(
+        name="user_plant", controller="pdf", plant=DRAWN[THROUGH_THE_GRAPH]
+    ).to_dict(), sort_keys=False))
+    env = dict(os.environ)  # the runner finds the nodes as ros2 run does: this venv's prefix
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, env.get("AMENT_PREFIX_PATH", "")])
+    output = tmp_path / "chain"
+    done = subprocess.run([str(Path(sys.executable).parent / "servo-design-chain"),
+                           "--plant", str(plant_file), "--output", str(output)],
+                          capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "lowered by" in done.stdout
+    assert (output / "bags" / "identification").is_dir()
+    estimates = json.loads((output / "summary.json").read_text())["identification"]
+    for parameter in ("mass_kg", "k_e"):
+        assert estimates[parameter]["value"] == pytest.approx(estimates[parameter]["true"],
+                                                              rel=0.02), parameter
 
 
 def growing_plant(rng: np.random.Generator) -> PlantConfig:
@@ -137,7 +170,7 @@ def growing_plant(rng: np.random.Generator) -> PlantConfig:
 
 
 def test_the_checks_refuse_a_hold_that_grows_before_and_after_the_run(tmp_path):
-    plant = growing_plant(RNG)
+    plant = growing_plant(np.random.default_rng(SEED + 1))
     experiment = excitation_experiment("growing", plant)
     hold = check_hold(experiment.controller_config(), plant, run_length_s(DEFAULT_EXCITATION))
     assert 1.0 < hold.spectral_radius < 1.001 and 200.0 < hold.frequency_hz < 400.0
