@@ -9,7 +9,8 @@ Examples::
     frequency-response design/pdf.yaml --loop both --output design/sweeps
     servo-design-chain --output design
 
-Exit codes: 0 done; 1 a graph run failed (the reason is printed); 2 invalid input.
+Exit codes: 0 done; 1 a run failed (a graph run, or the plant faulted in-process: the reason is
+printed); 2 invalid input, or data the checks refuse.
 """
 import argparse
 import dataclasses
@@ -66,6 +67,7 @@ from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.inprocess import run_in_process
 from experiment_runner.processes import GraphError
 from platform_sim.config import LoopConfig, PlantConfig
+from platform_sim.machine import PlantFault
 from platform_sim.model.parameters import PlatformParameters
 from servo_controller.laws.pdf import PdfParameters
 from servo_controller.laws.smc import SmcParameters
@@ -331,7 +333,7 @@ def chain_summary(result: ChainResult, plant: PlantConfig) -> dict:
 
 def _command(parse: Callable[[list[str]], argparse.Namespace],
              body: Callable[[argparse.Namespace], None], argv: list[str] | None) -> int:
-    """Run a command's body with the workflow's exit codes (2 invalid input, 1 graph run)."""
+    """Run a command's body with the workflow's exit codes (2 invalid input, 1 a failed run)."""
     argv = sys.argv[1:] if argv is None else argv
     if "--ros-args" in argv:
         argv = argv[:argv.index("--ros-args")]
@@ -340,6 +342,9 @@ def _command(parse: Callable[[list[str]], argparse.Namespace],
         body(args)
     except GraphError as exc:
         print(f"{exc}", file=sys.stderr)
+        return 1
+    except PlantFault as exc:
+        print(f"the plant faulted in the in-process run: {exc}", file=sys.stderr)
         return 1
     except (ValueError, OSError, KeyError) as exc:
         print(f"invalid input: {exc}", file=sys.stderr)

@@ -14,7 +14,12 @@ import pytest
 import yaml
 from scipy import optimize
 
-from experiment_runner.design.cli import design_chain, identify_run
+from experiment_runner.design.cli import (
+    chain_main,
+    design_chain,
+    frequency_response_main,
+    identify_run,
+)
 from experiment_runner.design.excitation import (
     DEFAULT_EXCITATION,
     check_excitation,
@@ -28,6 +33,7 @@ from experiment_runner.design.excitation import (
 from experiment_runner.design.identify import run_data
 from experiment_runner.experiment import Experiment
 from experiment_runner.inprocess import run_in_process
+from experiment_runner.trajectories import TrajectorySpec
 from platform_sim.config import PlantConfig
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
 
@@ -128,14 +134,19 @@ def test_the_chain_lowers_the_hold_where_the_default_one_grows():
                                                                                plant)))
 
 
+def experiment_file(path: Path, plant: PlantConfig) -> Path:
+    """An experiment file (a PDF on ``plant``), as a user would give the commands."""
+    experiment = Experiment(name="user_plant", controller="pdf", plant=plant,
+                            trajectory=TrajectorySpec(profile="hold", duration_s=1.0))
+    path.write_text(yaml.safe_dump(experiment.to_dict(), sort_keys=False))
+    return path
+
+
 @pytest.mark.graph
 def test_the_chain_command_through_the_graph_lowers_the_hold_and_identifies(tmp_path):
     """servo-design-chain --plant on a file holding the drawn plant: the bag's data pass
     the watch and give mass and yaw stiffness within 2 %."""
-    plant_file = tmp_path / "plant.yaml"
-    plant_file.write_text(yaml.safe_dump(Experiment(
-        name="user_plant", controller="pdf", plant=DRAWN[THROUGH_THE_GRAPH]
-    ).to_dict(), sort_keys=False))
+    plant_file = experiment_file(tmp_path / "plant.yaml", DRAWN[THROUGH_THE_GRAPH])
     env = dict(os.environ)  # the runner finds the nodes as ros2 run does: this venv's prefix
     env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, env.get("AMENT_PREFIX_PATH", "")])
     output = tmp_path / "chain"
@@ -190,3 +201,22 @@ def test_the_run_watch_refuses_a_saturated_force():
     assert any("force limit" in problem for problem in check_excitation(experiment))
     problems = check_excitation_run(experiment, run_data(run_in_process(experiment)))
     assert any("limit" in problem for problem in problems), problems
+
+
+def test_the_chain_command_refuses_the_growing_plant_with_its_reason(tmp_path, capsys):
+    plant_file = experiment_file(tmp_path / "plant.yaml",
+                                 growing_plant(np.random.default_rng(SEED + 1)))
+    assert chain_main(["--plant", str(plant_file), "--in-process", "--output",
+                       str(tmp_path / "chain")]) == 2
+    reason = capsys.readouterr().err
+    assert "no stabilising hold" in reason and "Hz grows e-fold" in reason
+    assert not (tmp_path / "chain").exists()  # refused before anything ran
+
+
+def test_a_plant_fault_in_an_in_process_run_exits_with_1(tmp_path, capsys):
+    plant = PlantConfig(platform=dataclasses.replace(OURS, travel_limit_m=1e-4))
+    plant_file = experiment_file(tmp_path / "plant.yaml", plant)
+    assert frequency_response_main([str(plant_file), "--loop", "velocity", "--in-process",
+                                    "--duration", "1", "--output", str(tmp_path)]) == 1
+    reason = capsys.readouterr().err
+    assert "plant faulted" in reason and "beyond the limit" in reason
