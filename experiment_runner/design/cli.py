@@ -60,6 +60,7 @@ from experiment_runner.design.reduction import (
     reduce_smc_to_pdf,
     rigid_critical_factor,
     scaled_gains,
+    with_period,
 )
 from experiment_runner.design.synthesis import synthesise_smc
 from experiment_runner.experiment import Experiment
@@ -365,11 +366,6 @@ def load_bag(path: Path) -> RunRecord:
     if "experiment" not in record.configuration:
         raise ValueError(f"{path}: the bag carries no experiment configuration")
     return record
-
-
-def with_period(plant: PlantConfig, period_s: float) -> PlantConfig:
-    """``plant`` run at another control period."""
-    return dataclasses.replace(plant, loop=dataclasses.replace(plant.loop, period_s=period_s))
 
 
 def plant_of(path: Path | None) -> PlantConfig:

@@ -19,7 +19,7 @@ import numpy as np
 from scipy import signal
 
 from experiment_runner.design.identify import RunData, travel_and_yaw
-from experiment_runner.design.reduction import sampled_loop, scaled_gains
+from experiment_runner.design.reduction import sampled_loop, scaled_gains, with_period
 from experiment_runner.experiment import Experiment
 from experiment_runner.trajectories import TrajectorySpec
 from platform_sim.config import PlantConfig
@@ -133,8 +133,23 @@ def stabilising_hold(plant: PlantConfig, excitation: Excitation = DEFAULT_EXCITA
     raise ValueError(f"no stabilising hold: {described} has {first.text()}, and lowering its"
                      f" gains by up to {HOLD_LOWERING_FACTORS[-1]:g} does not make it decay (the"
                      f" plant's own damping of that mode is too small for the loop's lag at"
-                     f" {plant.loop.period_s * 1e3:g} ms); excite at a shorter period or on a"
-                     f" plant model with that mode's damping")
+                     f" {plant.loop.period_s * 1e3:g} ms); {_shorter_period(plant, run_s)}")
+
+
+SHORTER_PERIOD_DIVISORS = (2, 4, 8)
+"""The shorter excitation periods a refusal tries (the period over these)."""
+
+
+def _shorter_period(plant: PlantConfig, run_s: float) -> str:
+    """What a refusal suggests: the first shorter period at which the default hold decays."""
+    for divisor in SHORTER_PERIOD_DIVISORS:
+        period = plant.loop.period_s / divisor
+        check = check_hold(stabilising_loop(period), with_period(plant, period), run_s)
+        if check.decays:
+            return (f"at {period * 1e3:g} ms the default hold decays: {check.text()}; excite"
+                    f" there if the drive runs that fast (--period)")
+    return (f"nor does it at up to {SHORTER_PERIOD_DIVISORS[-1]} times the sampling rate: give"
+            f" the plant model that mode's damping")
 
 
 def excitation_experiment(name: str, plant: PlantConfig,

@@ -128,6 +128,11 @@ class SampledPlant:
         return np.array(out)
 
 
+def with_period(plant: PlantConfig, period_s: float) -> PlantConfig:
+    """``plant`` run at another control period (the drive's, or a faster excitation's)."""
+    return dataclasses.replace(plant, loop=dataclasses.replace(plant.loop, period_s=period_s))
+
+
 def sampled_plant(plant: PlantConfig, delay_s: float | None = None) -> SampledPlant:
     """The ``SampledPlant`` of ``plant`` at its period (delay default: its drive's)."""
     period = plant.loop.period_s

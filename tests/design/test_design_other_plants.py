@@ -31,6 +31,7 @@ from experiment_runner.design.excitation import (
     stabilising_loop,
 )
 from experiment_runner.design.identify import run_data
+from experiment_runner.design.reduction import with_period
 from experiment_runner.experiment import Experiment
 from experiment_runner.inprocess import run_in_process
 from experiment_runner.trajectories import TrajectorySpec
@@ -186,8 +187,12 @@ def test_the_checks_refuse_a_hold_that_grows_before_and_after_the_run(tmp_path):
     hold = check_hold(experiment.controller_config(), plant, run_length_s(DEFAULT_EXCITATION))
     assert 1.0 < hold.spectral_radius < 1.001 and 200.0 < hold.frequency_hz < 400.0
     assert any("does not decay" in problem for problem in check_excitation(experiment))
-    with pytest.raises(ValueError, match="no stabilising hold"):
+    with pytest.raises(ValueError, match="no stabilising hold") as refusal:
         stabilising_hold(plant)
+    faster = plant.loop.period_s / 2.0  # the refusal's suggestion, which must hold
+    assert f"at {faster * 1e3:g} ms the default hold decays" in str(refusal.value)
+    hold, _ = stabilising_hold(with_period(plant, faster))
+    assert hold == stabilising_loop(faster)
     record = run_in_process(experiment)  # run anyway: the data show the growth
     problems = check_excitation_run(experiment, run_data(record))
     assert any("yaw grew" in problem for problem in problems), problems
