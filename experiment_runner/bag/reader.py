@@ -1,15 +1,15 @@
 """Read rosbag2 MCAP bag folders: decoded messages in log-time order, or a run as numpy arrays.
 
 Works on bags written by BagWriter and by `ros2 bag record -s mcap` (compressed or not,
-chunked or not, split into several files, MCAP sequence 0). A file whose writer was
-killed (no summary, torn tail) is read up to its last intact record, with a warning:
-repair_bag makes it complete.
+chunked or not, split into several files, MCAP sequence 0). Every chunk read is checked
+(records.py): a damaged one raises DamagedBagError naming what it held, or, when salvaging,
+is skipped and listed. A file whose writer was killed (no summary, torn tail) is read up to
+its last intact record, with a warning: repair_bag makes it complete. A metadata.yaml that
+is invalid or disagrees with the files is set aside, with a warning: the .mcap files are
+the evidence.
 """
 import heapq
-import io
 import json
-import os
-import struct
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -19,23 +19,37 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import yaml
-from mcap.data_stream import ReadDataStream
-from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
 from mcap_ros2.decoder import DecoderFactory
 
+from experiment_runner.bag.records import (
+    BagError,
+    Damage,
+    DamagedBagError,
+    IntactRecords,
+    check_magic,
+    chunk_damage,
+    indexed_chunk_records,
+    indexed_message_counts,
+    is_complete,
+    read_summary,
+)
 from experiment_runner.bag.writer import METADATA_FILE
 from platform_sim import contract
 from servo_controller.trajectory_layout import plain_layout_arrays
 
 CONFIGURATION_TOPIC = "/experiment/configuration"  # std_msgs/String, JSON, latched
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_RECORD_HEADER = struct.Struct("<BQ")
-_FOOTER_RECORD_SIZE = 9 + 20
-_FOOTER_OPCODE = 0x02
+__all__ = ["BagError", "DamagedBagError", "Damage", "IntactRecords", "is_complete"]
+
+
+class BagWarning(UserWarning):
+    """Something about a bag that its reader worked around (said once, on stderr)."""
+
+
+class BagDamageWarning(BagWarning):
+    """A damaged part of a bag that a salvaging read skipped, or a torn tail."""
 
 
 class BagMessage(NamedTuple):
@@ -45,11 +59,29 @@ class BagMessage(NamedTuple):
 
 
 def read_metadata(folder: Path | str) -> dict | None:
-    """The bag's metadata.yaml content (under rosbag2_bagfile_information), if it has one."""
+    """The bag's metadata.yaml content (under rosbag2_bagfile_information), None if it has
+    none; BagError if it is not a rosbag2 metadata file."""
     path = Path(folder) / METADATA_FILE
     if not path.is_file():
         return None
-    return yaml.safe_load(path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+    try:
+        content = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise BagError(f"{path} is not valid YAML ({first_line})") from None
+    information = content.get("rosbag2_bagfile_information") if isinstance(
+        content, dict) else None
+    if not isinstance(information, dict):
+        raise BagError(f"{path} has no rosbag2_bagfile_information mapping")
+    return information
+
+
+def _tolerant_metadata(folder: Path) -> dict | None:
+    try:
+        return read_metadata(folder)
+    except BagError as problem:
+        warnings.warn(f"{problem}: reading the .mcap files alone", BagWarning, stacklevel=3)
+        return None
 
 
 def _split_index(path: Path) -> tuple[int, str]:
@@ -58,79 +90,114 @@ def _split_index(path: Path) -> tuple[int, str]:
     return (int(suffix) if suffix.isdigit() else -1, stem)
 
 
-def bag_files(folder: Path | str) -> list[Path]:
-    """The bag's MCAP files in recording order: those metadata.yaml lists, then any other
-    (a recorder killed before writing metadata.yaml) by split index."""
-    folder = Path(folder)
-    metadata = read_metadata(folder) or {}
+def _listed_files(folder: Path, metadata: dict | None) -> list[Path]:
     # Old rosbag2 versions stored paths with the folder prefixed: keep the name only.
-    listed = [folder / PurePath(p).name for p in metadata.get("relative_file_paths") or []]
+    listed = [folder / PurePath(str(p)).name
+              for p in (metadata or {}).get("relative_file_paths") or []]
     unlisted = sorted(set(folder.glob("*.mcap")) - set(listed), key=_split_index)
     return listed + unlisted
 
 
-def is_complete(path: Path) -> bool:
-    """True if the MCAP file ends with a footer and the closing magic (its writer closed it)."""
-    with open(path, "rb") as stream:
-        size = os.fstat(stream.fileno()).st_size
-        if size < len(MCAP_MAGIC) * 2 + _FOOTER_RECORD_SIZE:
-            return False
-        stream.seek(size - len(MCAP_MAGIC) - _FOOTER_RECORD_SIZE)
-        tail = stream.read()
-    opcode, length = _RECORD_HEADER.unpack_from(tail)
-    return opcode == _FOOTER_OPCODE and length == 20 and tail.endswith(MCAP_MAGIC)
+def bag_files(folder: Path | str) -> list[Path]:
+    """The bag's MCAP files in recording order: those metadata.yaml lists, then any other
+    (a recorder killed before writing metadata.yaml) by split index."""
+    folder = Path(folder)
+    return _listed_files(folder, _tolerant_metadata(folder))
 
 
-class IntactRecords:
-    """Records of an MCAP file in file order, each with the chunk it came from (or None).
+def _metadata_disagreement(metadata: Mapping, files: list[Path]) -> str | None:
+    """How metadata.yaml contradicts the files it describes (None if it does not, or if a
+    file was not closed: a recorder's provisional metadata.yaml is behind its files)."""
+    missing = [path.name for path in files if not path.is_file()]
+    if missing:
+        return f"lists {', '.join(missing)}, which the folder does not hold"
+    summaries = [read_summary(path) for path in files]
+    if any(summary is None or summary.statistics is None for summary in summaries):
+        return None
+    counts: dict[str, int] = {}
+    for summary in summaries:
+        for channel_id, count in summary.statistics.channel_message_counts.items():
+            topic = summary.channels[channel_id].topic
+            counts[topic] = counts.get(topic, 0) + count
+    try:
+        said_total = int(metadata["message_count"])
+        said = {entry["topic_metadata"]["name"]: int(entry["message_count"])
+                for entry in metadata.get("topics_with_message_count") or []}
+    except (KeyError, TypeError, ValueError):
+        return "lacks or garbles its message counts"
+    total = sum(counts.values())
+    if said_total != total:
+        return f"says {said_total} messages where the files hold {total}"
+    wrong = [f"{topic} {said[topic]} (files: {counts.get(topic, 0)})" for topic in said
+             if said[topic] != counts.get(topic, 0)]
+    return f"miscounts {', '.join(wrong)}" if wrong else None
 
-    Iteration stops quietly at the first record that is incomplete or does not parse (a
-    chunk whose decompression or CRC check fails included): everything yielded is exactly
-    what was written. Chunk records themselves are not yielded, their contents are.
-    `intact_bytes` is then the length of the file's intact part.
-    """
 
-    def __init__(self, path: Path):
-        self.path = path
-        self.intact_bytes = 0
+@dataclass(frozen=True)
+class BagFolder:
+    """A bag folder whose files are MCAP files; its metadata.yaml if it can be trusted."""
 
-    def __iter__(self) -> Iterator[tuple[McapRecord, Chunk | None]]:
-        with open(self.path, "rb") as stream:
-            size = os.fstat(stream.fileno()).st_size
-            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                raise ValueError(f"{self.path} is not an MCAP file")
-            self.intact_bytes = position = len(MCAP_MAGIC)
-            while position + _RECORD_HEADER.size <= size:
-                header = stream.read(_RECORD_HEADER.size)
-                opcode, length = _RECORD_HEADER.unpack(header)
-                position += _RECORD_HEADER.size + length
-                if opcode == 0 or position > size:
-                    return  # zeroed or torn tail
-                raw = header + stream.read(length)
-                try:
-                    record = next(StreamReader(io.BytesIO(raw), skip_magic=True,
-                                               emit_chunks=True).records, None)
-                    inner = breakup_chunk(record, validate_crc=True) if isinstance(
-                        record, Chunk) else None
-                except Exception:  # any parse, CRC or decompressor failure marks the damage
-                    return
-                self.intact_bytes = position
-                if inner is not None:
-                    for inner_record in inner:
-                        yield inner_record, record
-                elif record is not None:
-                    yield record, None
-                if isinstance(record, Footer):
-                    return
+    path: Path
+    files: tuple[Path, ...]
+    metadata: dict | None
+
+
+def open_bag(folder: "Path | str | BagFolder") -> BagFolder:
+    """Check a bag folder before reading it: BagError (one line) for a missing path, a
+    folder without .mcap file or a file that is not MCAP. A metadata.yaml that is invalid
+    or disagrees with the files is set aside with a warning."""
+    if isinstance(folder, BagFolder):
+        return folder
+    folder = Path(folder)
+    if not folder.exists():
+        raise BagError(f"{folder} does not exist")
+    if not folder.is_dir():
+        raise BagError(f"{folder} is not a folder (a rosbag2 bag is a folder of .mcap files)")
+    metadata = _tolerant_metadata(folder)
+    files = _listed_files(folder, metadata)
+    if metadata is not None:
+        for path in files:
+            if path.is_file():
+                check_magic(path)
+        problem = _metadata_disagreement(metadata, files)
+        if problem:
+            warnings.warn(f"{folder / METADATA_FILE} {problem}: reading the .mcap files alone",
+                          BagWarning, stacklevel=2)
+            metadata = None
+            files = _listed_files(folder, None)
+    if not files:
+        raise BagError(f"{folder} holds no .mcap file (not a rosbag2 MCAP bag)")
+    for path in files:
+        check_magic(path)
+    return BagFolder(folder, tuple(files), metadata)
+
+
+class _DamageLog:
+    """Where a read puts the damage it meets: a damaged chunk is refused (DamagedBagError)
+    unless salvaging; whatever is read past is listed and warned about."""
+
+    def __init__(self, salvage: bool):
+        self.salvage = salvage
+        self.found: list[Damage] = []
+
+    def add(self, damage: Damage) -> None:
+        if damage.kind == "chunk" and not self.salvage:
+            raise DamagedBagError(damage)
+        self.found.append(damage)
+        what = "reading its intact part (repair-bag completes it)" if damage.kind == "tail" \
+            else "skipped"
+        warnings.warn(f"{damage}: {what}", BagDamageWarning, stacklevel=4)
 
 
 # A unit is a chunk's messages, or one message outside chunks, with the unit's start time.
 _Unit = tuple[int, list[tuple[Channel, Message]]]
 
 
-def _chunk_units(path: Path, summary: Summary, topics: set[str] | None) -> Iterator[_Unit]:
+def _chunk_units(path: Path, summary: Summary, topics: set[str] | None, log: _DamageLog
+                 ) -> Iterator[_Unit]:
     """The chunks holding wanted topics, by start time, read through the summary's index."""
-    wanted = {cid for cid, channel in summary.channels.items()
+    channels = summary.channels
+    wanted = {cid for cid, channel in channels.items()
               if topics is None or channel.topic in topics}
     indexes = sorted(summary.chunk_indexes,
                      key=lambda index: (index.message_start_time, index.chunk_start_offset))
@@ -138,21 +205,29 @@ def _chunk_units(path: Path, summary: Summary, topics: set[str] | None) -> Itera
         for index in indexes:
             if index.message_index_offsets and wanted.isdisjoint(index.message_index_offsets):
                 continue
-            stream.seek(index.chunk_start_offset + _RECORD_HEADER.size)
-            chunk = Chunk.read(ReadDataStream(stream))
+            try:
+                records = indexed_chunk_records(stream, index, channels)
+            except ValueError as fault:
+                log.add(chunk_damage(path, index, str(fault), channels,
+                                     indexed_message_counts(stream, index)))
+                continue
             yield index.message_start_time, [
-                (summary.channels[record.channel_id], record)
-                for record in breakup_chunk(chunk)
+                (channels[record.channel_id], record) for record in records
                 if isinstance(record, Message) and record.channel_id in wanted]
 
 
-def _file_order_units(path: Path, topics: set[str] | None, schemas: dict[int, Schema]
-                      ) -> Iterator[_Unit]:
+def _file_order_units(path: Path, topics: set[str] | None, schemas: dict[int, Schema],
+                      log: _DamageLog) -> Iterator[_Unit]:
     """Units in file order, for files without chunk index (unchunked, or never closed);
     fills `schemas` as their records come (before any message that needs them)."""
     channels: dict[int, Channel] = {}
     chunk_of_unit, unit = None, None
-    for record, chunk in IntactRecords(path):
+    records = IntactRecords(path)
+    reported = 0
+    for record, chunk in records:
+        for damage in records.damage[reported:]:
+            log.add(damage)
+        reported = len(records.damage)
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
@@ -166,6 +241,8 @@ def _file_order_units(path: Path, topics: set[str] | None, schemas: dict[int, Sc
             channel = channels[record.channel_id]
             if topics is None or channel.topic in topics:
                 unit[1].append((channel, record))
+    for damage in records.damage[reported:]:
+        log.add(damage)
     if unit is not None:
         yield unit
 
@@ -195,14 +272,6 @@ def _log_time_order(units: Iterable[_Unit], path: Path) -> Iterator[tuple[Channe
             arrival += 1
     while pending:
         yield heapq.heappop(pending)[2:]
-
-
-def _summary(path: Path) -> Summary | None:
-    """The summary of a closed file, None for a file whose writer never closed it."""
-    if not is_complete(path):
-        return None
-    with open(path, "rb") as stream:
-        return make_reader(stream).get_summary()
 
 
 class _Decoders:
@@ -240,18 +309,16 @@ def _with_fallback(fast: FastDecoder, generic: Callable[[bytes], Any]) -> Callab
 
 
 def _file_messages(path: Path, topics: set[str] | None, decoders: _Decoders,
-                   fast: Mapping[str, FastDecoder]) -> Iterator[tuple[int, str, Any]]:
+                   fast: Mapping[str, FastDecoder], log: _DamageLog
+                   ) -> Iterator[tuple[int, str, Any]]:
     """(log time, topic, decoded message) of one MCAP file, in log-time order."""
-    summary = _summary(path)
+    summary = read_summary(path)
     if summary is not None and summary.chunk_indexes:
-        units = _chunk_units(path, summary, topics)
+        units = _chunk_units(path, summary, topics, log)
         schemas = summary.schemas
     else:
-        if summary is None:
-            warnings.warn(f"{path} was not closed by its writer: reading its intact part "
-                          "(repair-bag completes it)", stacklevel=3)
         schemas = {}
-        units = _file_order_units(path, topics, schemas)
+        units = _file_order_units(path, topics, schemas, log)
     by_channel: dict[int, Callable[[bytes], Any]] = {}
     for channel, message in _log_time_order(units, path):
         decode = by_channel.get(channel.id)
@@ -260,20 +327,32 @@ def _file_messages(path: Path, topics: set[str] | None, decoders: _Decoders,
             if channel.topic in fast:
                 decode = _with_fallback(fast[channel.topic], decode)
             by_channel[channel.id] = decode
-        yield message.log_time, channel.topic, decode(message.data)
+        try:
+            decoded = decode(message.data)
+        except Exception as exc:  # bytes that passed every check but are not the type's CDR
+            raise BagError(f"{path.name}: the {channel.topic} message at log time "
+                           f"{message.log_time} does not decode ({type(exc).__name__}: {exc})"
+                           ) from None
+        yield message.log_time, channel.topic, decoded
 
 
-def iter_messages(folder: Path | str, topics: Iterable[str] | None = None,
-                  fast: Mapping[str, FastDecoder] | None = None) -> Iterator[BagMessage]:
+def iter_messages(folder: "Path | str | BagFolder", topics: Iterable[str] | None = None,
+                  fast: Mapping[str, FastDecoder] | None = None, *, salvage: bool = False,
+                  damage: list[Damage] | None = None) -> Iterator[BagMessage]:
     """Decoded messages of a bag folder in log-time order, across its split files.
 
     ``fast`` maps a topic to a decoder of its own that returns None (or raises ValueError)
-    for bytes it does not handle; those go through the schema's decoder.
+    for bytes it does not handle; those go through the schema's decoder. A damaged chunk
+    raises DamagedBagError, or with ``salvage`` is skipped; what was read past (damaged
+    chunks, torn tails) is appended to ``damage``.
     """
+    bag = open_bag(folder)
     wanted = None if topics is None else set(topics)
     decoders = _Decoders()
-    streams = [_file_messages(path, wanted, decoders, fast or {})
-               for path in bag_files(folder)]
+    log = _DamageLog(salvage)
+    if damage is not None:
+        log.found = damage
+    streams = [_file_messages(path, wanted, decoders, fast or {}, log) for path in bag.files]
     merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=itemgetter(0))
     for log_time_ns, topic, message in merged:
         yield BagMessage(topic, log_time_ns, message)
@@ -290,23 +369,22 @@ class McapOverview:
     message_counts: dict[int, int]  # channel id -> messages
     start_ns: int | None
     end_ns: int | None
+    damage: tuple[Damage, ...] = ()  # found by the scan (a closed file's chunks are not read)
 
 
 def mcap_overview(path: Path) -> McapOverview:
-    complete = is_complete(path)
-    if complete:
-        with open(path, "rb") as stream:
-            summary = make_reader(stream).get_summary()
-        if summary is not None and summary.statistics is not None:
-            stats = summary.statistics
-            counted = stats.message_count > 0
-            return McapOverview(path, True, summary.schemas, summary.channels,
-                                dict(stats.channel_message_counts),
-                                stats.message_start_time if counted else None,
-                                stats.message_end_time if counted else None)
+    summary = read_summary(path)
+    if summary is not None and summary.statistics is not None:
+        stats = summary.statistics
+        counted = stats.message_count > 0
+        return McapOverview(path, True, summary.schemas, summary.channels,
+                            dict(stats.channel_message_counts),
+                            stats.message_start_time if counted else None,
+                            stats.message_end_time if counted else None)
     schemas, channels, counts = {}, {}, {}
     start = end = None  # running bounds: a torn file's overview costs no memory per message
-    for record, _ in IntactRecords(path):
+    records = IntactRecords(path)
+    for record, _ in records:
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
@@ -315,12 +393,14 @@ def mcap_overview(path: Path) -> McapOverview:
             counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
             t = record.log_time
             start, end = (t, t) if start is None else (min(start, t), max(end, t))
-    return McapOverview(path, complete, schemas, channels, counts, start, end)
+    return McapOverview(path, is_complete(path), schemas, channels, counts, start, end,
+                        tuple(records.damage))
 
 
-def bag_info(folder: Path | str) -> dict:
+def bag_info(folder: "Path | str | BagFolder") -> dict:
     """Topics (type, count), message count, start, end and duration of a bag, per file too."""
-    overviews = [mcap_overview(path) for path in bag_files(folder)]
+    bag = open_bag(folder)
+    overviews = [mcap_overview(path) for path in bag.files]
     topics: dict[str, dict] = {}
     for overview in overviews:
         for channel_id, channel in overview.channels.items():
@@ -332,7 +412,7 @@ def bag_info(folder: Path | str) -> dict:
     ends = [o.end_ns for o in overviews if o.end_ns is not None]
     start, end = min(starts, default=None), max(ends, default=None)
     return {
-        "folder": str(folder),
+        "folder": str(bag.path),
         "complete": all(o.complete for o in overviews),
         "message_count": sum(e["message_count"] for e in topics.values()),
         "start_ns": start,
@@ -342,7 +422,7 @@ def bag_info(folder: Path | str) -> dict:
         "files": [{"path": o.path.name, "complete": o.complete,
                    "message_count": sum(o.message_counts.values()),
                    "start_ns": o.start_ns, "end_ns": o.end_ns} for o in overviews],
-        "custom_data": (read_metadata(folder) or {}).get("custom_data") or {},
+        "custom_data": (bag.metadata or {}).get("custom_data") or {},
     }
 
 
@@ -381,6 +461,7 @@ class RunRecord:
     reference: ReferenceTrajectory  # from the last trajectory message
     diagnostics: tuple[DiagnosticEntry, ...]
     configuration: dict
+    damage: tuple[Damage, ...] = ()  # what a salvaging load (or a torn tail) read past
 
 
 class _GrowingArray:
@@ -551,17 +632,24 @@ def _plain_reference(cdr: bytes) -> ReferenceTrajectory | None:
     return None if arrays is None else ReferenceTrajectory(*arrays)
 
 
-def load_run(folder: Path | str) -> RunRecord:
-    """Load a run's state, commands, clock, reference, diagnostics and configuration."""
+def load_run(folder: "Path | str | BagFolder", *, salvage: bool = False) -> RunRecord:
+    """Load a run's state, commands, clock, reference, diagnostics and configuration.
+
+    A damaged chunk raises DamagedBagError; with ``salvage`` the intact rest is loaded and
+    the record's ``damage`` lists what is missing.
+    """
+    bag = open_bag(folder)
     run = _RunAccumulator()
     handlers = run.handlers
+    damage: list[Damage] = []
     # The reference (60 001 points for 60 s) decodes as arrays, not as a Python object a point.
     for topic, log_time_ns, message in iter_messages(
-            folder, topics=handlers, fast={contract.TRAJECTORY_TOPIC: _plain_reference}):
+            bag, topics=handlers, fast={contract.TRAJECTORY_TOPIC: _plain_reference},
+            salvage=salvage, damage=damage):
         handlers[topic](message, log_time_ns)
     configuration = run.configuration
     if configuration is None:
-        custom = (read_metadata(folder) or {}).get("custom_data") or {}
+        custom = (bag.metadata or {}).get("custom_data") or {}
         configuration = json.loads(custom["configuration"]) if "configuration" in custom else {}
     return RunRecord(
         state_time_ns=run.state_time.take(),
@@ -574,4 +662,5 @@ def load_run(folder: Path | str) -> RunRecord:
         reference=run.reference(),
         diagnostics=tuple(run.diagnostics),
         configuration=configuration,
+        damage=tuple(damage),
     )
