@@ -6,15 +6,20 @@ Examples::
     analyse-bag results/bags/cyclic_smc --json --figure /tmp/cyclic.png
     analyse-bag my_recording --settle-band-um 5 --vibration-window 0.6 1.0
     analyse-bag long_recording --stream        # tracking, sync and force in bounded memory
+    analyse-bag damaged_recording --salvage    # the intact part, and what is missing
     build-report --results results             # re-analyse results/bags, rewrite the report
 
 Both read any rosbag2 MCAP bag of the graph's topics: recorded by ``run-paper-experiments``
 or ``experiment-runner``, or by ``ros2 bag record`` (compressed or not, split or not).
+A damaged bag (a chunk that fails its checks, a file not closed by its writer) is refused
+with one line naming the damage, unless ``--salvage`` is given.
 """
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
+import warnings
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,10 +41,16 @@ from experiment_runner.analysis.metrics import (
 from experiment_runner.analysis.report import KEY_METRICS, ReportFigure, write_report
 from experiment_runner.bag.reader import (
     CONFIGURATION_TOPIC,
+    BagDamageWarning,
+    BagError,
+    BagWarning,
+    Damage,
+    DamagedBagError,
     _RunAccumulator,  # the reader's message folding, reused for slices of a long bag
     bag_info,
     iter_messages,
     load_run,
+    open_bag,
 )
 from platform_sim import contract
 from platform_sim.contract import Y
@@ -130,11 +141,14 @@ def _key_metric_lines(summary: Mapping) -> list[str]:
 # ---------------------------------------------------------------- streaming
 
 
-def iter_record_chunks(folder: Path, steps_per_chunk: int = STREAM_STEPS) -> Iterator[Any]:
+def iter_record_chunks(folder: Path, steps_per_chunk: int = STREAM_STEPS, *,
+                       salvage: bool = False, damage: list[Damage] | None = None
+                       ) -> Iterator[Any]:
     """Consecutive slices of a run (state and command arrays), read in bounded memory.
 
     Each slice has the RunRecord attributes that ``metrics.analyse_stream`` reads; it holds
     about ``steps_per_chunk`` state samples and the commands that arrived with them.
+    ``salvage`` and ``damage`` as for iter_messages.
     """
     topics = (contract.STATE_TOPIC, contract.COMMAND_TOPIC)
 
@@ -148,7 +162,8 @@ def iter_record_chunks(folder: Path, steps_per_chunk: int = STREAM_STEPS) -> Ite
                                command_force_n=run.command_force.take())
 
     run, states = fresh(), 0
-    for topic, log_time_ns, message in iter_messages(folder, topics):
+    for topic, log_time_ns, message in iter_messages(folder, topics, salvage=salvage,
+                                                     damage=damage):
         run.handlers[topic](message, log_time_ns)
         states += topic == contract.STATE_TOPIC
         if states == steps_per_chunk:
@@ -158,15 +173,24 @@ def iter_record_chunks(folder: Path, steps_per_chunk: int = STREAM_STEPS) -> Ite
         yield sliced(run)
 
 
-def stream_summary(folder: Path, steps_per_chunk: int = STREAM_STEPS) -> dict:
-    """Tracking, scale sync and force statistics of a bag of any length (analyse_stream)."""
+def stream_summary(folder: Path, steps_per_chunk: int = STREAM_STEPS, *,
+                   salvage: bool = False, damage: list[Damage] | None = None) -> dict:
+    """Tracking, scale sync and force statistics of a bag of any length (analyse_stream).
+    A damage met by both passes (latched topics, then the rest) is listed once."""
+    bag = open_bag(folder)
     latched = _RunAccumulator()  # the (small) reference and configuration
+    found: list[Damage] = []
     for topic, log_time_ns, message in iter_messages(
-            folder, [contract.TRAJECTORY_TOPIC, CONFIGURATION_TOPIC]):
+            bag, [contract.TRAJECTORY_TOPIC, CONFIGURATION_TOPIC], salvage=salvage,
+            damage=found):
         latched.handlers[topic](message, log_time_ns)
     span = _motor_span_m(SimpleNamespace(configuration=latched.configuration or {}))
-    return analyse_stream(iter_record_chunks(folder, steps_per_chunk), latched.reference(),
-                          motor_span_m=span)
+    summary = analyse_stream(iter_record_chunks(bag, steps_per_chunk, salvage=salvage,
+                                                damage=found),
+                             latched.reference(), motor_span_m=span)
+    if damage is not None:
+        damage.extend({(d.path, d.kind, d.offset): d for d in found}.values())
+    return summary
 
 
 # ---------------------------------------------------------------- the paper's report
@@ -312,35 +336,92 @@ def _analyse_parser() -> argparse.ArgumentParser:
                    help="vibration band in Hz; 0 opens a side (default: above 20 Hz)")
     p.add_argument("--stream", action="store_true",
                    help="only tracking, sync and force statistics, in bounded memory")
+    p.add_argument("--salvage", action="store_true",
+                   help="analyse the intact part of a damaged bag and say what is missing "
+                        "(default: refuse a damaged bag)")
     return p
+
+
+@contextlib.contextmanager
+def _bag_notes(notes: list[str]) -> Iterator[None]:
+    """Collect the reader's warnings about a bag as one-line notes (damage is reported from
+    the damage lists, not from its warnings); other warnings pass through."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BagWarning)
+        try:
+            yield
+        finally:
+            for warning in caught:
+                if issubclass(warning.category, BagDamageWarning):
+                    continue
+                if issubclass(warning.category, BagWarning):
+                    notes.append(str(warning.message))
+                else:
+                    warnings.showwarning(warning.message, warning.category,
+                                         warning.filename, warning.lineno)
+
+
+def _damage_fields(damage: list[Damage], notes: list[str]) -> dict:
+    """The --json fields that say what the analysis could not read."""
+    lost = [d.messages_lost for d in damage]
+    return {"damage": [{"bag": str(d.path.parent), **d.as_dict()} for d in damage],
+            "messages_lost": None if None in lost else sum(lost),
+            "warnings": notes}
+
+
+def _analyse(args, damage: list[Damage]) -> tuple[dict, Any]:
+    """The summary (and the record, None when streaming) of the bag the arguments name."""
+    if args.stream:
+        return stream_summary(args.bag, salvage=args.salvage, damage=damage), None
+
+    def load(path: Path):
+        record = load_run(path, salvage=args.salvage)
+        damage.extend(record.damage)
+        return record
+
+    record = load(args.bag)
+    if len(record.state_time_ns) < 2:
+        raise BagError(f"{args.bag}: fewer than two {contract.STATE_TOPIC} messages")
+    band = None if args.vibration_band is None else tuple(
+        edge or None for edge in args.vibration_band)
+    summary = summarise(record, {path.name: load(path) for path in args.baseline},
+                        settle_band_abs_m=args.settle_band_um * 1e-6,
+                        vibration_window_s=args.vibration_window,
+                        vibration_band_hz=band if band is not None
+                        else DEFAULT_VIBRATION_BAND_HZ)
+    return summary, record
 
 
 def analyse_main(argv: list[str] | None = None) -> int:
     args = _analyse_parser().parse_args(argv)
+    notes: list[str] = []
+    damage: list[Damage] = []
     try:
-        if args.stream:
-            print(json.dumps(stream_summary(args.bag), indent=2))
-            return 0
-        record = load_run(args.bag)
-        if len(record.state_time_ns) < 2:
-            raise ValueError(f"{args.bag}: fewer than two {contract.STATE_TOPIC} messages")
-        band = None if args.vibration_band is None else tuple(
-            edge or None for edge in args.vibration_band)
-        summary = summarise(record, {path.name: load_run(path) for path in args.baseline},
-                            settle_band_abs_m=args.settle_band_um * 1e-6,
-                            vibration_window_s=args.vibration_window,
-                            vibration_band_hz=band if band is not None
-                            else DEFAULT_VIBRATION_BAND_HZ)
+        with _bag_notes(notes):
+            summary, record = _analyse(args, damage)
+        if damage and not args.salvage:  # a torn tail is read past, but not analysed
+            raise DamagedBagError(damage[0])
     except (OSError, ValueError, KeyError) as exc:
+        for note in notes:
+            print(f"analyse-bag: warning: {note}", file=sys.stderr)
         print(f"analyse-bag: {exc}", file=sys.stderr)
+        if args.json:
+            refused = [exc.damage] if isinstance(exc, DamagedBagError) else damage
+            print(json.dumps({"bag": str(args.bag), "refused": str(exc),
+                              **_damage_fields(refused, notes)}, indent=2))
         return 1
-    if args.json:
-        print(json.dumps(summary, indent=2, default=float))
+    for note in notes:
+        print(f"analyse-bag: warning: {note}", file=sys.stderr)
+    for part in damage:
+        print(f"analyse-bag: missing from {part.path.parent}: {part}", file=sys.stderr)
+    if args.json or args.stream:
+        print(json.dumps({**summary, **_damage_fields(damage, notes)}, indent=2,
+                         default=float))
     else:
         print(f"{args.bag}: {summary['state_samples']} states over "
               f"{summary['duration_s']:.3f} s")
         print("\n".join(_key_metric_lines(summary)))
-    if args.figure:
+    if args.figure and record is not None:
         plot = (figures.plot_cyclic_comparison
                 if _configured(record, "trajectory", "profile") == "cyclic"
                 else figures.plot_step_responses)

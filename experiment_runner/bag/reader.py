@@ -29,10 +29,8 @@ from experiment_runner.bag.records import (
     DamagedBagError,
     IntactRecords,
     check_magic,
-    chunk_damage,
-    indexed_chunk_records,
-    indexed_message_counts,
     is_complete,
+    read_indexed_chunk,
     read_summary,
 )
 from experiment_runner.bag.writer import METADATA_FILE
@@ -40,8 +38,6 @@ from platform_sim import contract
 from servo_controller.trajectory_layout import plain_layout_arrays
 
 CONFIGURATION_TOPIC = "/experiment/configuration"  # std_msgs/String, JSON, latched
-
-__all__ = ["BagError", "DamagedBagError", "Damage", "IntactRecords", "is_complete"]
 
 
 class BagWarning(UserWarning):
@@ -205,11 +201,9 @@ def _chunk_units(path: Path, summary: Summary, topics: set[str] | None, log: _Da
         for index in indexes:
             if index.message_index_offsets and wanted.isdisjoint(index.message_index_offsets):
                 continue
-            try:
-                records = indexed_chunk_records(stream, index, channels)
-            except ValueError as fault:
-                log.add(chunk_damage(path, index, str(fault), channels,
-                                     indexed_message_counts(stream, index)))
+            records = read_indexed_chunk(stream, path, index, channels)
+            if isinstance(records, Damage):
+                log.add(records)
                 continue
             yield index.message_start_time, [
                 (channels[record.channel_id], record) for record in records

@@ -109,8 +109,13 @@ class Damage:
 
 
 class DamagedBagError(BagError):
+    """A bag refused for a damaged part: one line naming it, and what to do about it."""
+
     def __init__(self, damage: Damage):
-        super().__init__(f"{damage} (--salvage reads what is intact, repair-bag rewrites it)")
+        fix = "repair-bag completes the file" if damage.kind == "tail" else \
+            "repair-bag rewrites the file without it"
+        super().__init__(f"{damage.path.parent}: {damage} (--salvage reads what is intact, "
+                         f"{fix})")
         self.damage = damage
 
 
@@ -321,6 +326,16 @@ def _top_level_record(opcode: int, body: bytes) -> McapRecord:
     return _checked(record_type.__name__, _read_fields, record_type, body)
 
 
+def read_indexed_chunk(stream, path: Path, index: ChunkIndex, channels: Mapping[int, Channel]
+                       ) -> list[McapRecord] | Damage:
+    """The checked records of an indexed chunk, or its Damage."""
+    try:
+        return indexed_chunk_records(stream, index, channels)
+    except ValueError as fault:
+        return chunk_damage(path, index, str(fault), channels,
+                            indexed_message_counts(stream, index))
+
+
 @dataclass
 class _PendingChunkDamage:
     """A damaged chunk met in file order; its message index records (which follow it)
@@ -419,3 +434,49 @@ class IntactRecords:
             if not footer_seen:
                 self.damage.append(Damage(self.path, "tail", self.intact_bytes,
                                           size - self.intact_bytes, unclosed + cause))
+
+
+class IndexedRecords:
+    """The records of a closed file read through its summary, in file order: schemas and
+    channels, metadata records, then every chunk's contents, each with its chunk index.
+
+    A damaged chunk (any check of indexed_chunk_records failing) is skipped and listed in
+    `damage`; the index still finds every chunk after it, which a scan in file order cannot
+    once a record's length is overwritten.
+    """
+
+    def __init__(self, path: Path, summary: Summary):
+        self.path = path
+        self.summary = summary
+        self.damage: list[Damage] = []
+
+    def __iter__(self) -> Iterator[tuple[McapRecord, ChunkIndex | None]]:
+        self.damage = []
+        summary = self.summary
+        for record in (*summary.schemas.values(), *summary.channels.values()):
+            yield record, None
+        with open(self.path, "rb") as stream:
+            for metadata_index in sorted(summary.metadata_indexes, key=lambda m: m.offset):
+                stream.seek(metadata_index.offset)
+                raw = stream.read(metadata_index.length)
+                try:
+                    record = _top_level_record(raw[0], raw[RECORD_HEADER.size:])
+                except (ValueError, IndexError):
+                    continue  # a metadata record is not a message: nothing of the run is lost
+                yield record, None
+            for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
+                records = read_indexed_chunk(stream, self.path, index, summary.channels)
+                if isinstance(records, Damage):
+                    self.damage.append(records)
+                    continue
+                for record in records:
+                    yield record, index
+
+
+def file_records(path: Path) -> "IndexedRecords | IntactRecords":
+    """The checked records of a file: through its chunk index if it has one, else in file
+    order (a file never closed, or not chunked)."""
+    summary = read_summary(path)
+    if summary is not None and summary.chunk_indexes:
+        return IndexedRecords(path, summary)
+    return IntactRecords(path)

@@ -1,10 +1,13 @@
-"""Complete the bag of a killed writer: rewrite its torn MCAP files and its metadata.yaml.
+"""Complete a killed writer's bag, or rewrite a damaged one: its MCAP files and metadata.yaml.
 
-A file without footer is read up to its last intact record (IntactRecords) and
-rewritten as a complete MCAP (schemas, channels, chunk and message indexes, statistics,
-summary) with the same channels, times, sequences and chunk compression; the original is
-kept beside it as <name>.mcap.truncated. Files that were closed are left alone. Then
-metadata.yaml is rewritten with the real counts, keeping the bag's custom_data. Works on
+Every chunk of every file is checked (records.py). A file without footer, or with a
+damaged chunk, is rewritten from its intact records (through its chunk index when it has
+one, else in file order up to its last intact record) as a complete MCAP (schemas, channels,
+chunk and message indexes, statistics, summary) with the same channels, times, sequences
+and chunk compression; the original is kept beside it as <name>.mcap.truncated, and the
+report says what was dropped (which chunks: topics, messages, times; torn bytes). Files
+closed and intact are left alone. Then metadata.yaml is rewritten with the real counts,
+keeping the bag's custom_data (an unreadable one is kept as metadata.yaml.invalid). Works on
 bags of `ros2 bag record` too (which write metadata.yaml only when they close).
 
 CLI: `repair-bag <folder>...` (or `python -m experiment_runner.bag.repair`).
@@ -13,6 +16,7 @@ import argparse
 import dataclasses
 import os
 import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,13 +25,16 @@ import yaml
 from mcap.records import Channel, Message, Metadata, Schema
 
 from experiment_runner.bag.reader import (
-    IntactRecords,
+    BagError,
+    BagWarning,
     bag_files,
-    is_complete,
     mcap_overview,
+    open_bag,
     read_metadata,
 )
+from experiment_runner.bag.records import Damage, file_records, is_complete
 from experiment_runner.bag.writer import (
+    METADATA_FILE,
     ROSBAG2_METADATA_RECORD,
     TIME_MAX_NS,
     FileEntry,
@@ -39,15 +46,35 @@ from experiment_runner.bag.writer import (
 )
 
 TRUNCATED_SUFFIX = ".truncated"
+INVALID_METADATA_SUFFIX = ".invalid"
 REWRITE_CHUNK_MESSAGES = 10_000  # chunks of a rewritten file (its chunk_size bounds them too)
 
 
 @dataclass(frozen=True)
 class FileRepair:
     path: Path
-    kept_original: Path | None  # the torn original, or None if the file was complete
+    kept_original: Path | None  # the torn or damaged original, or None if it was intact
     messages: int  # in the file as it is now
-    discarded_bytes: int  # of the original, past its last intact record
+    discarded_bytes: int  # of the original: its damaged chunks and its torn tail
+    damage: tuple[Damage, ...] = ()  # what was dropped
+
+    @property
+    def messages_dropped(self) -> int | None:
+        """Messages of the damaged chunks (None if a torn tail or an index leaves it open)."""
+        counts = [d.messages_lost for d in self.damage]
+        return None if None in counts else sum(counts)
+
+    def describe(self) -> str:
+        if self.kept_original is None:
+            return f"{self.path.name}: {self.messages} messages (complete, every chunk intact)"
+        chunks = sum(d.kind == "chunk" for d in self.damage)
+        dropped = ", ".join(
+            ([f"{chunks} damaged chunk{'s' * (chunks != 1)}"] if chunks else [])
+            + (["its torn tail"] if any(d.kind == "tail" for d in self.damage) else []))
+        lines = [f"{self.path.name}: {self.messages} messages (repaired without {dropped}: "
+                 f"{self.discarded_bytes} bytes dropped, original kept as "
+                 f"{self.kept_original.name})"]
+        return "\n".join(lines + [f"    dropped: {damage}" for damage in self.damage])
 
 
 @dataclass(frozen=True)
@@ -60,12 +87,13 @@ class RepairReport:
     def repaired(self) -> bool:
         return any(f.kept_original for f in self.files)
 
+    @property
+    def damage(self) -> tuple[Damage, ...]:
+        return tuple(d for f in self.files for d in f.damage)
+
     def __str__(self) -> str:
         lines = [f"{self.folder}: {sum(self.messages_per_topic.values())} messages"]
-        for f in self.files:
-            state = (f"repaired, {f.discarded_bytes} torn bytes dropped, original kept as "
-                     f"{f.kept_original.name}" if f.kept_original else "complete, untouched")
-            lines.append(f"  {f.path.name}: {f.messages} messages ({state})")
+        lines += [f"  {f.describe()}" for f in self.files]
         lines += [f"  {topic}: {count}" for topic, count in self.messages_per_topic.items()]
         return "\n".join(lines)
 
@@ -101,8 +129,8 @@ class _BagTally:
 
 
 def _chunk_compression(path: Path) -> str:
-    """The compression of the file's first chunk, to keep it in the rewritten file."""
-    for _, chunk in IntactRecords(path):
+    """The compression of the file's first intact chunk, to keep it in the rewritten file."""
+    for _, chunk in file_records(path):
         if chunk is not None:
             return chunk.compression or "none"
     return "none"
@@ -120,12 +148,13 @@ class _Unflushed:
 
 def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None
              ) -> tuple[FileRepair, dict | None]:
-    """Rewrite a torn file completely; returns its repair and the custom_data it carried."""
+    """Rewrite a torn or damaged file from its intact records; returns its repair and the
+    custom_data it carried."""
     temporary = path.with_name(path.name + ".repairing")
     temporary.unlink(missing_ok=True)
     output = McapFile(temporary, compression=_chunk_compression(path),
                       flush_every_messages=REWRITE_CHUNK_MESSAGES, flush_every_s=3600.0)
-    records = IntactRecords(path)
+    records = file_records(path)
     schemas: dict[int, Schema] = {}
     new_channel_ids: dict[int, int] = {}  # in the torn file -> in the rewritten one
     topic_names: dict[int, str] = {}  # new channel id -> topic
@@ -141,7 +170,7 @@ def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None
         for record, _ in records:
             if isinstance(record, Schema):
                 schemas[record.id] = record
-            elif isinstance(record, Channel):
+            elif isinstance(record, Channel) and record.id not in new_channel_ids:
                 add_channel(record.id, _topic(record, schemas.get(record.schema_id)))
             elif isinstance(record, Message):
                 output.write(new_channel_ids[record.channel_id], record.data, record.log_time,
@@ -172,19 +201,40 @@ def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None
         temporary.unlink(missing_ok=True)
         raise
     original = path.with_name(path.name + TRUNCATED_SUFFIX)
-    discarded = path.stat().st_size - records.intact_bytes
+    damage = tuple(records.damage)
     os.replace(path, original)
     os.replace(temporary, path)
-    return FileRepair(path, original, entry.message_count, discarded), custom_data
+    return FileRepair(path, original, entry.message_count, sum(d.length for d in damage),
+                      damage), custom_data
 
 
-def _repair(folder: Path, unflushed_by_file: Mapping[Path, _Unflushed]) -> RepairReport:
-    old_metadata = read_metadata(folder) or {}
+def _damage_of(path: Path) -> list[Damage]:
+    """What a full checked read of the file finds damaged."""
+    records = file_records(path)
+    for _ in records:
+        pass
+    return records.damage
+
+
+def _old_metadata(folder: Path) -> dict:
+    """The bag's metadata.yaml to take custom_data from; an unreadable one is set aside
+    (renamed, not deleted: it may be all that holds what the operator wrote there)."""
+    try:
+        return read_metadata(folder) or {}
+    except BagError:
+        path = folder / METADATA_FILE
+        os.replace(path, path.with_name(path.name + INVALID_METADATA_SUFFIX))
+        return {}
+
+
+def _repair(folder: Path, unflushed_by_file: Mapping[Path, _Unflushed],
+            check_closed_files: bool) -> RepairReport:
+    old_metadata = _old_metadata(folder)
     tally = _BagTally()
     repairs = []
     custom_data = old_metadata.get("custom_data")
     for path in bag_files(folder):
-        if is_complete(path):
+        if is_complete(path) and not (check_closed_files and _damage_of(path)):
             overview = mcap_overview(path)
             for channel_id, channel in overview.channels.items():
                 tally.add_topic(_topic(channel, overview.schemas.get(channel.schema_id)))
@@ -204,8 +254,12 @@ def _repair(folder: Path, unflushed_by_file: Mapping[Path, _Unflushed]) -> Repai
 
 
 def repair_bag(folder: Path | str) -> RepairReport:
-    """Make every MCAP file of the bag complete and metadata.yaml true; idempotent."""
-    return _repair(Path(folder), {})
+    """Make every MCAP file of the bag complete and intact and metadata.yaml true;
+    idempotent. BagError (one line) for a folder that is not an MCAP bag."""
+    with warnings.catch_warnings():  # a metadata.yaml that disagrees is what is repaired
+        warnings.simplefilter("ignore", BagWarning)
+        bag = open_bag(folder)
+    return _repair(bag.path, {}, check_closed_files=True)
 
 
 def complete_interrupted_bag(folder: Path, topics: Mapping[int, Topic],
@@ -213,19 +267,22 @@ def complete_interrupted_bag(folder: Path, topics: Mapping[int, Topic],
     """repair_bag for BagWriter.close() after an interrupted write: the file it was writing
     also gets the topics and unflushed messages that had not reached it yet."""
     unflushed = {} if file is None else {file.path: _Unflushed(topics, file.unflushed)}
-    return _repair(Path(folder), unflushed)
+    return _repair(Path(folder), unflushed, check_closed_files=False)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """repair-bag <folder>...: complete bags left by a killed recorder."""
+    """repair-bag <folder>...: complete bags left by a killed recorder, rewrite damaged ones."""
     parser = argparse.ArgumentParser(prog="repair-bag", description=main.__doc__)
     parser.add_argument("folders", nargs="+", type=Path, metavar="folder")
     arguments = parser.parse_args(argv)
+    status = 0
     for folder in arguments.folders:
-        if not folder.is_dir():
-            parser.error(f"{folder} is not a bag folder")
-        print(repair_bag(folder))
-    return 0
+        try:
+            print(repair_bag(folder))
+        except (BagError, OSError) as exc:
+            print(f"repair-bag: {exc}", file=sys.stderr)
+            status = 1
+    return status
 
 
 if __name__ == "__main__":
