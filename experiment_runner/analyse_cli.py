@@ -406,7 +406,9 @@ def analyse_main(argv: list[str] | None = None) -> int:
             print(f"analyse-bag: warning: {note}", file=sys.stderr)
         print(f"analyse-bag: {exc}", file=sys.stderr)
         if args.json:
-            refused = [exc.damage] if isinstance(exc, DamagedBagError) else damage
+            refused = list(damage)
+            if isinstance(exc, DamagedBagError) and exc.damage not in refused:
+                refused.append(exc.damage)
             print(json.dumps({"bag": str(args.bag), "refused": str(exc),
                               **_damage_fields(refused, notes)}, indent=2))
         return 1

@@ -227,13 +227,13 @@ def _old_metadata(folder: Path) -> dict:
         return {}
 
 
-def _repair(folder: Path, unflushed_by_file: Mapping[Path, _Unflushed],
+def _repair(folder: Path, files: Sequence[Path], unflushed_by_file: Mapping[Path, _Unflushed],
             check_closed_files: bool) -> RepairReport:
     old_metadata = _old_metadata(folder)
     tally = _BagTally()
     repairs = []
     custom_data = old_metadata.get("custom_data")
-    for path in bag_files(folder):
+    for path in files:
         if is_complete(path) and not (check_closed_files and _damage_of(path)):
             overview = mcap_overview(path)
             for channel_id, channel in overview.channels.items():
@@ -259,7 +259,7 @@ def repair_bag(folder: Path | str) -> RepairReport:
     with warnings.catch_warnings():  # a metadata.yaml that disagrees is what is repaired
         warnings.simplefilter("ignore", BagWarning)
         bag = open_bag(folder)
-    return _repair(bag.path, {}, check_closed_files=True)
+    return _repair(bag.path, bag.files, {}, check_closed_files=True)
 
 
 def complete_interrupted_bag(folder: Path, topics: Mapping[int, Topic],
@@ -267,7 +267,7 @@ def complete_interrupted_bag(folder: Path, topics: Mapping[int, Topic],
     """repair_bag for BagWriter.close() after an interrupted write: the file it was writing
     also gets the topics and unflushed messages that had not reached it yet."""
     unflushed = {} if file is None else {file.path: _Unflushed(topics, file.unflushed)}
-    return _repair(Path(folder), unflushed, check_closed_files=False)
+    return _repair(folder, bag_files(folder), unflushed, check_closed_files=False)
 
 
 def main(argv: list[str] | None = None) -> int:

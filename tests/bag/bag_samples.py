@@ -4,16 +4,21 @@
 """
 import functools
 import json
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
@@ -25,6 +30,7 @@ from experiment_runner.bag.writer import MCAP_PROFILE, ROSBAG2_METADATA_RECORD
 from platform_sim import contract
 
 _codecs: dict[str, tuple] = {}
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
 
 
 def ros_type_name(message) -> str:
@@ -201,12 +207,13 @@ def write_run_bag(folder, run: SyntheticRun, *, configuration_on_topic: bool = T
                 bag.write(diagnostics, payloads["diagnostics"], time_ns)
 
 
-def write_like_ros2_bag_record(path, topics, messages, *, chunked, custom_data=None):
+def write_like_ros2_bag_record(path, topics, messages, *, chunked, custom_data=None,
+                               compression=CompressionType.ZSTD):
     """An MCAP file as rosbag2's plugin writes one: sequence 0, no CRCs, chunked with zstd
-    (storage config compression: Zstd) or unchunked (the 'fastwrite' preset), and a
-    "rosbag2" metadata record at the start carrying the custom_data."""
+    (storage config compression: Zstd; or none, its default) or unchunked (the 'fastwrite'
+    preset), and a "rosbag2" metadata record at the start carrying the custom_data."""
     with open(path, "wb") as stream:
-        writer = Writer(stream, compression=CompressionType.ZSTD, use_chunking=chunked,
+        writer = Writer(stream, compression=compression, use_chunking=chunked,
                         enable_crcs=False, chunk_size=4096)
         writer.start(profile=MCAP_PROFILE, library="libmcap 1.4.0")
         writer.add_metadata(ROSBAG2_METADATA_RECORD, {"serialized_metadata": yaml.safe_dump(
@@ -219,3 +226,22 @@ def write_like_ros2_bag_record(path, topics, messages, *, chunked, custom_data=N
         for topic_name, log_time, payload in messages:
             writer.add_message(channel_ids[topic_name], log_time, payload, log_time, sequence=0)
         writer.finish()
+
+
+def read_with_rosbags(folder: Path) -> list[tuple[str, int]]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with Reader(folder) as reader:
+            for connection in reader.connections:
+                assert connection.msgcount == sum(
+                    1 for _ in reader.messages(connections=[connection]))
+            messages = []
+            for connection, log_time, raw in reader.messages():
+                JAZZY.deserialize_cdr(raw, connection.msgtype)
+                messages.append((connection.topic, log_time))
+    return messages
+
+
+def chunk_indexes(path: Path) -> list:
+    with open(path, "rb") as stream:
+        return make_reader(stream).get_summary().chunk_indexes

@@ -8,15 +8,18 @@ import struct
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import pytest
 import yaml
-from bag_samples import exact_cdr, stamp, write_like_ros2_bag_record
+from bag_samples import (
+    chunk_indexes,
+    exact_cdr,
+    read_with_rosbags,
+    stamp,
+    write_like_ros2_bag_record,
+)
 from mcap.reader import NonSeekingReader, make_reader
-from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -33,7 +36,6 @@ from experiment_runner.bag.repair import main as repair_main
 from experiment_runner.bag.writer import DEFAULT_FLUSH_EVERY_MESSAGES, Topic, qos_profiles
 from platform_sim import contract
 
-JAZZY = get_typestore(Stores.ROS2_JAZZY)
 STEP_NS = 1_000_000
 TOPICS = [(contract.STATE_TOPIC, "sensor_msgs/msg/JointState"),
           (contract.COMMAND_TOPIC, "sensor_msgs/msg/JointState"),
@@ -81,20 +83,6 @@ def stream_until_torn(path: Path) -> tuple[list, bool]:
     except Exception:
         return messages, True
     return messages, False
-
-
-def read_with_rosbags(folder: Path) -> list[tuple[str, int]]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with Reader(folder) as reader:
-            for connection in reader.connections:
-                assert connection.msgcount == sum(
-                    1 for _ in reader.messages(connections=[connection]))
-            messages = []
-            for connection, log_time, raw in reader.messages():
-                JAZZY.deserialize_cdr(raw, connection.msgtype)
-                messages.append((connection.topic, log_time))
-    return messages
 
 
 def stop_writer_after(tmp_path: Path, writes: int, stop_signal: int) -> tuple[Path, int]:
@@ -212,11 +200,6 @@ def complete_bag(tmp_path_factory) -> tuple[Path, int]:
         for i in range(3000):
             bag.write(channels[i % 3], payloads[i % 3], (i // 3) * STEP_NS)
     return folder, flush
-
-
-def chunk_indexes(path: Path) -> list:
-    with open(path, "rb") as stream:
-        return make_reader(stream).get_summary().chunk_indexes
 
 
 @pytest.mark.parametrize("where, zero_fill", [
