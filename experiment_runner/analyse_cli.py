@@ -284,10 +284,19 @@ def build_report(results_dir: Path) -> ReportOutcome:
         path.name for path in bags.glob("*") if path.is_dir() and path.name not in statuses)
     failed = {name: status["status"] for name, status in statuses.items()
               if status.get("status") != "completed"}
+    records = {}
     for name in names:
-        if name not in failed and (problem := foreign_messages(bags / name)):
+        if name in failed:
+            continue
+        try:  # a damaged bag is named in the report, not analysed
+            record = load_run(bags / name)
+            problem = foreign_messages(bags / name)
+        except BagError as exc:
+            problem = str(exc)
+        if not problem:
+            records[name] = record
+        if problem:
             failed[name] = statuses.setdefault(name, {})["status"] = f"REJECTED: {problem}"
-    records = {name: load_run(bags / name) for name in names if name not in failed}
     measured: dict[str, Any] = {}
     for name, record in records.items():
         wanted = recipes[name].baselines if name in recipes else ()

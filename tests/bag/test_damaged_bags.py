@@ -29,7 +29,7 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType
 
-from experiment_runner.analyse_cli import analyse_main
+from experiment_runner.analyse_cli import analyse_main, build_report
 from experiment_runner.bag import iter_messages, load_run, message_definition, repair_bag
 from experiment_runner.bag.reader import BagError, DamagedBagError
 from experiment_runner.bag.repair import main as repair_main
@@ -336,3 +336,15 @@ def test_the_executable_refuses_a_damaged_bag_without_traceback(good_bag, tmp_pa
     assert result.returncode == 1
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert "damaged chunk" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_build_report_names_a_damaged_bag_instead_of_analysing_it(good_bag, tmp_path):
+    bags = tmp_path / "results" / "bags"
+    shutil.copytree(good_bag, bags / "intact")
+    shutil.copytree(good_bag, bags / "damaged")
+    overwrite_compressed_data(mcap_file(bags / "damaged"),
+                              chunk_indexes(mcap_file(bags / "damaged"))[DAMAGED_CHUNK])
+    failed = build_report(tmp_path / "results").failed
+    assert failed["damaged"].startswith("REJECTED: ") and "damaged chunk" in failed["damaged"]
+    # (The synthetic run's second reference gets the intact bag rejected for another reason.)
+    assert "damaged chunk" not in failed.get("intact", "")
