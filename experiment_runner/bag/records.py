@@ -69,8 +69,10 @@ class Damage:
     """A part of an MCAP file that cannot be read as written, and what it held.
 
     kind "chunk": one chunk, skipped; `lost` counts its messages per topic (None if its
-    index cannot tell). kind "tail": the file ends in a torn or unparsable record, or
-    without its footer; what followed is unknown.
+    index cannot tell). kind "framing": a record header of a closed file overwritten where
+    its index reads past it (nothing lost, but readers in file order stop there). kind
+    "tail": the file ends in a torn or unparsable record, or without its footer; what
+    followed (after start_ns, the last intact log time) is unknown.
     """
 
     path: Path
@@ -88,9 +90,14 @@ class Damage:
         return None if self.lost is None else sum(self.lost.values())
 
     def __str__(self) -> str:
+        if self.kind == "framing":
+            return (f"{self.path.name}: {self.cause} at byte {self.offset} (no message lost: "
+                    "the index finds every chunk; readers in file order stop there)")
         if self.kind == "tail":
             text = f"{self.path.name}: {self.cause}; unread after byte {self.offset}"
-            return text + (f" ({self.length} bytes)" if self.length else "")
+            text += f" ({self.length} bytes)" if self.length else ""
+            return text + ("" if self.start_ns is None else
+                           f", after log time {self.start_ns * 1e-9:.6f} s")
         lost = ("messages lost: unknown number" if self.lost is None
                 else f"{self.messages_lost} messages lost")
         topics = ", ".join(f"{topic} {self.lost[topic]}" if self.lost else topic
@@ -299,10 +306,9 @@ def indexed_chunk_records(stream, index: ChunkIndex, channels: Mapping[int, Chan
     raw = stream.read(index.chunk_length)
     if len(raw) != index.chunk_length:
         raise ValueError("cut by the end of the file")
-    opcode, length = RECORD_HEADER.unpack_from(raw)
-    if opcode != Opcode.CHUNK or length != index.chunk_length - RECORD_HEADER.size:
-        raise ValueError(f"its record header is overwritten (opcode {opcode:#04x}, "
-                         f"length {length})")
+    # Its record length is not needed (the index has it): a wrong one is framing_damage's.
+    if raw[0] != Opcode.CHUNK:
+        raise ValueError(f"its record header is overwritten (opcode {raw[0]:#04x})")
     chunk = _checked("its header", _parse_chunk, raw[RECORD_HEADER.size:])
     if (chunk.message_start_time, chunk.message_end_time) != (
             index.message_start_time, index.message_end_time):
@@ -314,6 +320,28 @@ def indexed_chunk_records(stream, index: ChunkIndex, channels: Mapping[int, Chan
         raise ValueError(f"it holds {sum(found.values())} messages where its index lists "
                          f"{sum(expected.values())}")
     return records
+
+
+def framing_damage(path: Path) -> Damage | None:
+    """Where a walk over a closed file's record headers, from its magic to its footer, goes
+    off its records (None if it reaches the footer): what a reader without the index stops
+    at, although the index still finds every chunk. Reads the headers only."""
+    with open(path, "rb") as stream:
+        size = os.fstat(stream.fileno()).st_size
+        position = len(MCAP_MAGIC)
+        while position + RECORD_HEADER.size <= size:
+            stream.seek(position)
+            opcode, length = RECORD_HEADER.unpack(stream.read(RECORD_HEADER.size))
+            known = (opcode in _TOP_LEVEL_RECORDS or opcode >= _PRIVATE_OPCODES
+                     or opcode in (Opcode.MESSAGE, Opcode.CHUNK))
+            if not known or position + RECORD_HEADER.size + length > size:
+                return Damage(path, "framing", position, RECORD_HEADER.size,
+                              f"a record header overwritten (opcode {opcode:#04x}, "
+                              f"length {length})", lost={})
+            if opcode == Opcode.FOOTER:
+                return None
+            position += RECORD_HEADER.size + length
+    return Damage(path, "framing", position, size - position, "no footer", lost={})
 
 
 def _top_level_record(opcode: int, body: bytes) -> McapRecord:
@@ -375,6 +403,7 @@ class IntactRecords:
         channels: dict[int, Channel] = {}
         pending: _PendingChunkDamage | None = None
         footer_seen = False
+        last_log_time = None
         with open(self.path, "rb") as stream:
             size = os.fstat(stream.fileno()).st_size
             if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
@@ -409,6 +438,9 @@ class IntactRecords:
                         if isinstance(record, Channel):
                             channels[record.id] = record
                         yield record, chunk
+                    if chunk.message_end_time >= (last_log_time or 0) and any(
+                            isinstance(record, Message) for record in inner):
+                        last_log_time = chunk.message_end_time
                     continue
                 if opcode >= _PRIVATE_OPCODES:
                     self.intact_bytes = position
@@ -428,12 +460,15 @@ class IntactRecords:
                 if isinstance(record, Channel):
                     channels[record.id] = record
                 footer_seen = isinstance(record, Footer)
+                if isinstance(record, Message):
+                    last_log_time = max(record.log_time, last_log_time or 0)
                 yield record, None
             if pending is not None:
                 self.damage.append(pending.damage(self.path, channels))
             if not footer_seen:
                 self.damage.append(Damage(self.path, "tail", self.intact_bytes,
-                                          size - self.intact_bytes, unclosed + cause))
+                                          size - self.intact_bytes, unclosed + cause,
+                                          start_ns=last_log_time))
 
 
 class IndexedRecords:

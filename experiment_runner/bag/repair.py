@@ -32,7 +32,7 @@ from experiment_runner.bag.reader import (
     open_bag,
     read_metadata,
 )
-from experiment_runner.bag.records import Damage, file_records, is_complete
+from experiment_runner.bag.records import Damage, file_records, framing_damage, is_complete
 from experiment_runner.bag.writer import (
     METADATA_FILE,
     ROSBAG2_METADATA_RECORD,
@@ -70,7 +70,9 @@ class FileRepair:
         chunks = sum(d.kind == "chunk" for d in self.damage)
         dropped = ", ".join(
             ([f"{chunks} damaged chunk{'s' * (chunks != 1)}"] if chunks else [])
-            + (["its torn tail"] if any(d.kind == "tail" for d in self.damage) else []))
+            + (["its torn tail"] if any(d.kind == "tail" for d in self.damage) else [])
+            + (["its overwritten record headers"] if any(
+                d.kind == "framing" for d in self.damage) else []))
         lines = [f"{self.path.name}: {self.messages} messages (repaired without {dropped}: "
                  f"{self.discarded_bytes} bytes dropped, original kept as "
                  f"{self.kept_original.name})"]
@@ -146,10 +148,10 @@ class _Unflushed:
     messages: Sequence[tuple[int, bytes, int, int, int]]
 
 
-def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None
-             ) -> tuple[FileRepair, dict | None]:
+def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None,
+             framing: list[Damage]) -> tuple[FileRepair, dict | None]:
     """Rewrite a torn or damaged file from its intact records; returns its repair and the
-    custom_data it carried."""
+    custom_data it carried. `framing`: its overwritten record headers, for the report."""
     temporary = path.with_name(path.name + ".repairing")
     temporary.unlink(missing_ok=True)
     output = McapFile(temporary, compression=_chunk_compression(path),
@@ -201,19 +203,20 @@ def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None
         temporary.unlink(missing_ok=True)
         raise
     original = path.with_name(path.name + TRUNCATED_SUFFIX)
-    damage = tuple(records.damage)
+    damage = tuple(framing + records.damage)
+    dropped_bytes = sum(d.length for d in damage if d.kind != "framing")
     os.replace(path, original)
     os.replace(temporary, path)
-    return FileRepair(path, original, entry.message_count, sum(d.length for d in damage),
-                      damage), custom_data
+    return FileRepair(path, original, entry.message_count, dropped_bytes, damage), custom_data
 
 
 def _damage_of(path: Path) -> list[Damage]:
-    """What a full checked read of the file finds damaged."""
+    """What a full checked read of a closed file finds damaged, its framing included."""
     records = file_records(path)
     for _ in records:
         pass
-    return records.damage
+    framing = framing_damage(path)
+    return records.damage + ([framing] if framing else [])
 
 
 def _old_metadata(folder: Path) -> dict:
@@ -234,7 +237,8 @@ def _repair(folder: Path, files: Sequence[Path], unflushed_by_file: Mapping[Path
     repairs = []
     custom_data = old_metadata.get("custom_data")
     for path in files:
-        if is_complete(path) and not (check_closed_files and _damage_of(path)):
+        damage = _damage_of(path) if check_closed_files and is_complete(path) else []
+        if is_complete(path) and not damage:
             overview = mcap_overview(path)
             for channel_id, channel in overview.channels.items():
                 tally.add_topic(_topic(channel, overview.schemas.get(channel.schema_id)))
@@ -246,7 +250,8 @@ def _repair(folder: Path, files: Sequence[Path], unflushed_by_file: Mapping[Path
                                          0 if end is None else end))
             repairs.append(FileRepair(path, None, count, 0))
         else:
-            repair, file_custom_data = _rewrite(path, tally, unflushed_by_file.get(path))
+            repair, file_custom_data = _rewrite(path, tally, unflushed_by_file.get(path),
+                                                [d for d in damage if d.kind == "framing"])
             repairs.append(repair)
             custom_data = custom_data or file_custom_data
     write_metadata_yaml(folder, tally.metadata(custom_data))

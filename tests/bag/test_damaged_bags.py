@@ -24,7 +24,7 @@ from bag_samples import (
     write_run_bag,
 )
 from mcap.data_stream import ReadDataStream
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType
@@ -249,6 +249,7 @@ def test_a_truncated_file_is_refused_salvaged_and_repaired(good_bag, tmp_path, c
     report = json.loads(out)
     assert [d["kind"] for d in report["damage"]] == ["tail"]
     assert report["messages_lost"] is None  # what followed the cut is unknown
+    assert report["damage"][0]["start_ns"] == max(t for _, t in intact)
     assert report["state_samples"] == sum(t == contract.STATE_TOPIC for t, _ in intact)
 
     report = repair_bag(folder)
@@ -326,10 +327,30 @@ def test_bad_metadata_is_set_aside_with_a_warning(kind, warning, good_bag, tmp_p
     assert code == 0 and err == ""
 
 
+def test_an_overwritten_chunk_length_loses_nothing_and_is_repaired(good_bag, tmp_path, capsys):
+    """The index still finds the chunk, whose contents pass every check: it is read, and
+    repair-bag rewrites the file so that readers in file order get through it too."""
+    folder = tmp_path / "run"
+    shutil.copytree(good_bag, folder)
+    overwrite_chunk_length(mcap_file(folder), chunk_indexes(mcap_file(folder))[DAMAGED_CHUNK])
+    good = [(m.topic, m.log_time_ns) for m in iter_messages(good_bag)]
+    assert [(m.topic, m.log_time_ns) for m in iter_messages(folder)] == good
+    code, out, _ = run_analyse(capsys, folder, "--json")
+    assert code == 0 and json.loads(out)["state_samples"] == STEPS
+
+    assert repair_main([str(folder)]) == 0
+    out = capsys.readouterr().out
+    assert "repaired without its overwritten record headers" in out
+    assert "no message lost" in out
+    assert sorted(read_with_rosbags(folder)) == sorted(good)
+    with open(mcap_file(folder), "rb") as stream:  # file order, as a streaming reader goes
+        assert sum(1 for _ in NonSeekingReader(stream).iter_messages()) == len(good)
+
+
 def test_the_executable_refuses_a_damaged_bag_without_traceback(good_bag, tmp_path):
     folder = tmp_path / "run"
     shutil.copytree(good_bag, folder)
-    overwrite_chunk_length(mcap_file(folder), chunk_indexes(mcap_file(folder))[2])
+    overwrite_records_length(mcap_file(folder), chunk_indexes(mcap_file(folder))[2])
     result = subprocess.run([sys.executable, "-m", "experiment_runner.analyse_cli",
                              str(folder)], cwd=ROOT, capture_output=True, text=True,
                             timeout=120)
