@@ -288,15 +288,16 @@ def build_report(results_dir: Path) -> ReportOutcome:
     for name in names:
         if name in failed:
             continue
-        try:  # a damaged bag is named in the report, not analysed
+        try:  # a damaged bag (a torn one too) is named in the report, not analysed
             record = load_run(bags / name)
-            problem = foreign_messages(bags / name)
+            problem = (str(DamagedBagError(record.damage[0])) if record.damage
+                       else foreign_messages(bags / name))
         except BagError as exc:
             problem = str(exc)
-        if not problem:
-            records[name] = record
         if problem:
             failed[name] = statuses.setdefault(name, {})["status"] = f"REJECTED: {problem}"
+        else:
+            records[name] = record
     measured: dict[str, Any] = {}
     for name, record in records.items():
         wanted = recipes[name].baselines if name in recipes else ()
