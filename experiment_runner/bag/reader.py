@@ -302,19 +302,51 @@ def _with_fallback(fast: FastDecoder, generic: Callable[[bytes], Any]) -> Callab
     return decode
 
 
+def _file_records(path: Path, topics: set[str] | None, log: _DamageLog
+                  ) -> tuple[dict[int, Schema], Iterator[tuple[Channel, Message]]]:
+    """The schemas of one MCAP file (filled as it is read) and its checked messages on
+    `topics`, in log-time order."""
+    summary = read_summary(path)
+    if summary is not None and summary.chunk_indexes:
+        return summary.schemas, _log_time_order(_chunk_units(path, summary, topics, log), path)
+    schemas: dict[int, Schema] = {}
+    return schemas, _log_time_order(_file_order_units(path, topics, schemas, log), path)
+
+
+def _merged(streams: list[Iterator[tuple]]) -> Iterator[tuple]:
+    return streams[0] if len(streams) == 1 else heapq.merge(*streams, key=itemgetter(0))
+
+
+def _damage_log(salvage: bool, damage: list[Damage] | None) -> _DamageLog:
+    log = _DamageLog(salvage)
+    if damage is not None:
+        log.found = damage
+    return log
+
+
+def iter_raw_messages(folder: "Path | str | BagFolder", topics: Iterable[str] | None = None,
+                      *, salvage: bool = False, damage: list[Damage] | None = None
+                      ) -> Iterator[tuple[int, str, bytes]]:
+    """(log time, topic, CDR bytes) of a bag's messages in log-time order across its split
+    files, every chunk checked; ``salvage`` and ``damage`` as for iter_messages."""
+    bag = open_bag(folder)
+    wanted = None if topics is None else set(topics)
+    log = _damage_log(salvage, damage)
+
+    def raw(path: Path) -> Iterator[tuple[int, str, bytes]]:
+        for channel, message in _file_records(path, wanted, log)[1]:
+            yield message.log_time, channel.topic, message.data
+
+    yield from _merged([raw(path) for path in bag.files])
+
+
 def _file_messages(path: Path, topics: set[str] | None, decoders: _Decoders,
                    fast: Mapping[str, FastDecoder], log: _DamageLog
                    ) -> Iterator[tuple[int, str, Any]]:
     """(log time, topic, decoded message) of one MCAP file, in log-time order."""
-    summary = read_summary(path)
-    if summary is not None and summary.chunk_indexes:
-        units = _chunk_units(path, summary, topics, log)
-        schemas = summary.schemas
-    else:
-        schemas = {}
-        units = _file_order_units(path, topics, schemas, log)
+    schemas, messages = _file_records(path, topics, log)
     by_channel: dict[int, Callable[[bytes], Any]] = {}
-    for channel, message in _log_time_order(units, path):
+    for channel, message in messages:
         decode = by_channel.get(channel.id)
         if decode is None:
             decode = decoders.for_channel(schemas.get(channel.schema_id), channel)
@@ -343,12 +375,9 @@ def iter_messages(folder: "Path | str | BagFolder", topics: Iterable[str] | None
     bag = open_bag(folder)
     wanted = None if topics is None else set(topics)
     decoders = _Decoders()
-    log = _DamageLog(salvage)
-    if damage is not None:
-        log.found = damage
-    streams = [_file_messages(path, wanted, decoders, fast or {}, log) for path in bag.files]
-    merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=itemgetter(0))
-    for log_time_ns, topic, message in merged:
+    log = _damage_log(salvage, damage)
+    for log_time_ns, topic, message in _merged(
+            [_file_messages(path, wanted, decoders, fast or {}, log) for path in bag.files]):
         yield BagMessage(topic, log_time_ns, message)
 
 

@@ -31,7 +31,7 @@ from mcap.writer import CompressionType
 
 from experiment_runner.analyse_cli import analyse_main, build_report
 from experiment_runner.bag import iter_messages, load_run, message_definition, repair_bag
-from experiment_runner.bag.reader import BagError, DamagedBagError
+from experiment_runner.bag.reader import BagError, DamagedBagError, iter_raw_messages
 from experiment_runner.bag.repair import main as repair_main
 from experiment_runner.bag.writer import Topic, qos_profiles, type_description_hash
 from platform_sim import contract
@@ -199,6 +199,17 @@ def test_salvage_reads_all_but_exactly_the_lost_messages(damaged, capsys):
                     for m in iter_messages(folder, salvage=True, damage=found)]
     assert salvaged == remove([(m.topic, m.log_time_ns) for m in iter_messages(good)], lost)
     assert [d.messages_lost for d in found] == [len(lost)]
+    with pytest.warns(UserWarning, match="damaged chunk"):
+        raw = [(topic, t, data) for t, topic, data in iter_raw_messages(folder, salvage=True)]
+    assert [(topic, t) for topic, t, _ in raw] == salvaged
+    with open(mcap_file(good), "rb") as stream:
+        written = {(c.topic, m.log_time, m.sequence): m.data
+                   for _, c, m in make_reader(stream).iter_messages()}
+    assert sorted(raw) == sorted(remove(
+        [(topic, t, data) for (topic, t, _), data in written.items()],
+        [(topic, t, data) for (topic, t, _), data in written.items() if (topic, t) in lost]))
+    with pytest.raises(DamagedBagError):
+        list(iter_raw_messages(folder))
     if folder.name != "run":
         return
     lost_states = sorted(t for topic, t in lost if topic == contract.STATE_TOPIC)
