@@ -268,6 +268,35 @@ def test_a_truncated_file_is_refused_salvaged_and_repaired(good_bag, tmp_path, c
     assert sorted(read_with_rosbags(folder)) == sorted(intact)
 
 
+def test_a_damaged_chunk_before_a_torn_tail_is_skipped_in_file_order(good_bag, tmp_path):
+    """Without a summary the chunks are read in file order: a damaged one whose framing holds
+    is skipped (its message index records, which follow it, say what it held) and the
+    reading goes on to the torn tail."""
+    folder = tmp_path / "run"
+    shutil.copytree(good_bag, folder)
+    path = mcap_file(folder)
+    indexes = chunk_indexes(path)
+    overwrite_compressed_data(path, indexes[3])
+    with open(path, "r+b") as stream:
+        stream.truncate(indexes[7].chunk_start_offset + 100)
+    good = mcap_file(good_bag)
+    lost = messages_of(good, [indexes[3]])
+    intact = remove(messages_of(good, indexes[:7]), lost)
+    found = []
+    with pytest.warns(UserWarning, match="damaged chunk"):
+        salvaged = [(m.topic, m.log_time_ns)
+                    for m in iter_messages(folder, salvage=True, damage=found)]
+    assert sorted(salvaged) == sorted(intact)
+    assert [d.kind for d in found] == ["chunk", "tail"]
+    assert dict(found[0].lost) == dict(Counter(t for t, _ in lost))
+    with pytest.raises(DamagedBagError, match="damaged chunk"):
+        list(iter_messages(folder))
+    report = repair_bag(folder)
+    assert [d.kind for d in report.damage] == ["chunk", "tail"]
+    assert report.files[0].messages_dropped is None  # the tail's count is unknown
+    assert sorted(read_with_rosbags(folder)) == sorted(intact)
+
+
 def bad_input(kind: str, good_bag: Path, tmp_path: Path) -> Path:
     folder = tmp_path / "bag"
     if kind == "missing path":
