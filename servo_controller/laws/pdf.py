@@ -7,7 +7,8 @@ r_i its reference (``r1 = r_y - d1 r_xi``, ``r2 = r_y + d2 r_xi``)::
         Vcmd_i = Kpos (r_i - y_i) + kvff dr_i / T_p  -+ k_s sigma / 2       (held over T_p)
     velocity loop, every velocity-loop period T_v (the period compute() is called at):
         z_i   += T_v (Vcmd_i - v_i)                        (clamped: |g PK1V z_i| <= limit)
-        F_i    = g (PK1V z_i + PK2V v_i) + kaff m_i r_i''  -> torque filter -> notch -> clip
+        F_i    = g (PK1V z_i + PK2V (v_i - kvlff r_i')) + kaff m_i r_i''
+                                                           -> torque filter -> notch -> clip
 
 ``dr_i`` is the reference's increment over the position period (the move command an
 interpolator hands a FANUC position loop), ``g = 1 + load_inertia_ratio``, ``sigma`` the
@@ -16,9 +17,13 @@ synchronisation error ``(y1 - y2) - (r1 - r2)`` (minus for motor 1, plus for mot
 ``C(s) = g (PK2V s - PK1V)/s`` on the measured velocity plus ``g PK1V kvff (r_i - y_i(0))``:
 with kvff = 1 (the default) a position PD with P = PK1V, D = -PK2V, no closed-loop zero.
 Since ``integral(Vcmd - v) = kvff (r - y) + Kpos integral(r - y)`` (kvff = 1), Kpos adds the
-integral action that removes the Coulomb-friction offset (notes 3(a)). The P term acts on
-the measured velocity, so a ramp at speed v lags by about |PK2V| v / PK1V (8 mm on the 30 mm,
-1 s cyclic move with the reduced gains); kaff does not remove that lag.
+integral action that removes the Coulomb-friction offset (notes 3(a)). With kvlff = 0 (the
+paper's law) the P term acts on the measured velocity alone, so a ramp at speed v lags by
+|PK2V| v / PK1V (11 mm at the 30 mm, 1 s cycloid's peak speed with either gain set); kaff
+does not remove that lag. The velocity-loop feed-forward kvlff feeds the motor's reference
+velocity r_i' into the P term: in a steady ramp (F = 0, v_i = r_i') the integral term holds
+g PK1V z_i = -g PK2V (1 - kvlff) v, so the lag is (1 - kvlff) |PK2V| v / PK1V and vanishes
+with kvlff = 1 (the P term then acts on the velocity error, a PI velocity loop).
 
 An injected test signal e_i (``excitation``, see ``laws/excitation.py``) is added to r_i
 (``position_command``), to Vcmd_i at every velocity-loop period (``velocity_command``, FANUC's
@@ -82,6 +87,10 @@ class PdfParameters:
     velocity_feedforward: float = field(default=1.0, metadata=spec(
         "kvff, FANUC position feed-forward coefficient: fraction of the move command fed into"
         " the velocity command (1 with Kpos = 0 to track at all)", low=0.0, high=1.0))
+    velocity_loop_feedforward: float = field(default=0.0, metadata=spec(
+        "kvlff, velocity-loop feed-forward: fraction of the motor's reference velocity the"
+        " PK2V term acts on besides the measured one, PK2V (v_i - kvlff r_i'); 0 = the paper's"
+        " I-P (a ramp lags |PK2V| v / PK1V), 1 = no steady lag", low=0.0, high=1.0))
     acceleration_feedforward: float = field(default=0.0, metadata=spec(
         "kaff, FANUC velocity feed-forward coefficient: kaff m_i r_i'' added to the force"
         " command", low=0.0, high=1.0))
@@ -214,7 +223,8 @@ def linear_closed_loop(params: PdfParameters, platform: PlatformParameters) -> L
     ``c_sum' = Kpos (mean r_i - mean y_i)`` and ``c_diff' = -(Kpos + k_s) sigma / 2``. An
     integrator whose gain is zero is a constant of integration no input reaches (a pole at 0
     that is not a pole of any transfer function) and is left out. Ignored: friction, the
-    position loop's sampling, the force clip and the acceleration feed-forward.
+    position loop's sampling, the force clip and the acceleration and velocity-loop
+    feed-forwards (a constant reference has neither r' nor r'').
     """
     plant = AnalyticalPlatform(platform)
     a_plant, b_plant = plant.state_matrices(0.0)
@@ -347,7 +357,8 @@ class PdfServo:
             params.position_loop_ratio, g, params.pk1v, params.pk2v,
             params.integrator_limit_n / (g * params.pk1v) if params.pk1v > 0.0 else 0.0,
             (params.acceleration_feedforward * self._motor_masses).tolist(),
-            params.force_limit_n, params.excitation.is_active, params.excitation.injection)
+            params.velocity_loop_feedforward, params.force_limit_n, params.excitation.is_active,
+            params.excitation.injection)
         self.parameters = params
 
     @property
@@ -393,8 +404,8 @@ class PdfServo:
         """
         reference_values(reference)  # ValueError unless finite
         _, _, _, _, y1, v1, y2, v2 = self._feedback.update_values(measurement)
-        ratio, g, pk1v, pk2v, bound, acceleration_gain, limit, active, injection = (
-            self._constants)
+        (ratio, g, pk1v, pk2v, bound, acceleration_gain, velocity_share, limit, active,
+         injection) = self._constants
         injected = (self._excitation.per_motor(measurement.time_ns).tolist() if active
                     else [0.0, 0.0])
         if self._ticks % ratio == 0:
@@ -409,9 +420,14 @@ class PdfServo:
         z1 = clip(z1 + self.period_s * ((vc1 + added[0]) - v1), -bound, bound)
         z2 = clip(z2 + self.period_s * ((vc2 + added[1]) - v2), -bound, bound)
         a1, a2 = (self._motor_geometry @ reference.acceleration).tolist()
+        if velocity_share:  # the P term's velocity: measured, less the fed-forward share
+            w1, w2 = (self._motor_geometry @ reference.velocity).tolist()
+            p1, p2 = v1 - velocity_share * w1, v2 - velocity_share * w2
+        else:
+            p1, p2 = v1, v2
         added = injected if injection == "force" else (0.0, 0.0)
-        f1 = g * (pk1v * z1 + pk2v * v1) + acceleration_gain[0] * a1 + added[0]
-        f2 = g * (pk1v * z2 + pk2v * v2) + acceleration_gain[1] * a2 + added[1]
+        f1 = g * (pk1v * z1 + pk2v * p1) + acceleration_gain[0] * a1 + added[0]
+        f2 = g * (pk1v * z2 + pk2v * p2) + acceleration_gain[1] * a2 + added[1]
         check_finite_pair(f1, f2)
         self._integrator_m = [z1, z2]
         f1, f2 = self._notch.step_values(self._torque_filter.step_values([f1, f2]))

@@ -9,6 +9,7 @@ from controllers_sim import (
     constant_reference,
     era_poles,
     frictionless,
+    ideal_drive,
     measurement,
     run_closed_loop,
     settling_time,
@@ -65,6 +66,51 @@ def test_velocity_step_response_follows_the_continuous_c_of_s():
     t = np.arange(1, 300) * period
     continuous = params.pk2v - params.pk1v * (t - period)  # the step starts at sample 1
     assert np.max(np.abs(law[1:] - continuous)) <= params.pk1v * period * (1 + 1e-9)
+
+
+def test_velocity_loop_feedforward_moves_the_p_term_onto_the_reference_velocity():
+    """kvlff adds -g PK2V kvlff r_i' to each motor's force, sample for sample, r_i' the
+    motor's share of the reference velocity (r_y' - d1 r_xi', r_y' + d2 r_xi')."""
+    period, share, g = 1e-3, 0.7, 1.25
+    rng = np.random.default_rng(3)
+    velocity = rng.normal(scale=0.01, size=(200, 2))  # measured travel and yaw velocity
+    reference_velocity = rng.normal(scale=0.01, size=(200, 2))
+    platform = PlatformParameters()
+    forces = {}
+    for kvlff in (0.0, share):
+        servo = PdfServo(pdf(period, load_inertia_ratio=g - 1.0, velocity_loop_feedforward=kvlff),
+                         platform, period)
+        forces[kvlff] = np.array([
+            servo.compute(measurement(round(k * period * 1e9), v=v, w=w),
+                          ReferenceSample(np.zeros(2), reference, np.zeros(2)))
+            for k, ((v, w), reference) in enumerate(zip(velocity, reference_velocity,
+                                                        strict=True))])
+    per_motor = reference_velocity @ np.array([[1.0, 1.0], [-platform.d1_m, platform.d2_m]])
+    expected = -g * PdfParameters().pk2v * share * per_motor
+    np.testing.assert_allclose(forces[share] - forces[0.0], expected, rtol=0,
+                               atol=1e-12 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("kvlff", [0.0, 0.5, 1.0])
+def test_a_ramp_lags_by_the_closed_form_and_not_at_all_with_full_feedforward(kvlff):
+    """On the linear plant (no friction, no air damping) measuring its scales, a steady ramp
+    at v needs no force, so the integral term holds -g PK2V (1 - kvlff) v and the travel lags
+    by (1 - kvlff) |PK2V| v / PK1V exactly (the differenced scales sum to the travel): the
+    paper's I-P lag with kvlff = 0, none with 1."""
+    period, speed = 1e-3, 0.01
+    platform = replace(frictionless(), air_damping_n_s_m=0.0)
+    params = pdf(period, velocity_loop_feedforward=kvlff, feedback_source="scales")
+    drive = replace(ideal_drive(), scale_resolution_m=1e-12)
+
+    def ramp(t):
+        return ReferenceSample(np.array([speed * t, 0.0]), np.array([speed, 0.0]), np.zeros(2))
+
+    run = run_closed_loop(PdfServo(params, platform, period), platform, period, 2.0, ramp,
+                          drive=drive)
+    expected = (1.0 - kvlff) * abs(params.pk2v) * speed / params.pk1v
+    lag = -run.travel_error[-1]
+    assert lag == pytest.approx(expected, abs=1e-11)
+    assert expected == 0.0 or lag == pytest.approx(expected, rel=1e-7)
 
 
 def assign(identified: np.ndarray, analytic: np.ndarray) -> np.ndarray:
