@@ -270,6 +270,7 @@ def build_report(results_dir: Path) -> ReportOutcome:
         measured[name] = summarise(record, {b: records[b] for b in wanted if b in records})
     chosen_smc = recipes["smc_k40_high_fidelity"].experiment.controller_config()
     measured["reduction"] = paper.smc_reduction(chosen_smc)
+    measured["reduction_at_paper_mass"] = paper.smc_reduction(paper.at_paper_mass(chosen_smc))
     figure_list = _draw_figures(results_dir / "figures", recipes, records)
     runs_info = {name: _run_info(recipes.get(name), statuses.get(name, {}), bags / name,
                                  measured.get(name)) for name in names}
@@ -277,7 +278,9 @@ def build_report(results_dir: Path) -> ReportOutcome:
         runs_info.setdefault(name, {"bag": None, "status": statuses[name].get("status")})
     claims = paper_claims.paper_claims(paper.CLAIM_EXPERIMENTS)
     report, metrics = write_report(results_dir, measured, claims, figure_list, runs_info,
-                                   explanations=paper.claim_explanations(settings))
+                                   explanations=paper.claim_explanations(settings),
+                                   counter_experiments=paper.counter_experiments(),
+                                   predictions=paper.claim_predictions(settings))
     with report.open("a", encoding="utf-8") as stream:
         stream.write("\n" + "\n".join(_setup_section(settings, statuses,
                                                      ran.get("budget", 1.0))))

@@ -11,7 +11,12 @@ gives, the paper's own rounding of a number, or a comparison between runs. Where
 gives no number ("quite small", "very similar") the threshold is ours, SIMILAR_RELATIVE_RMS,
 said so in the text and fixed before any run was measured. A check that lacks a measurement,
 or whose comparison cannot be decided (e.g. neither run settles), gives holds = None.
+
+A claim that does not hold is measured again, by the same rule, on a ``CounterExperiment``:
+the runs with the cause its explanation names removed (``Claim.on``). The numbers an
+explanation states are ``Prediction``s, set beside what a bag measured.
 """
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -42,19 +47,75 @@ class Claim:
     id: str
     text: str
     paper_value: str
-    check: Callable[[Mapping], Verdict]
+    rule: Callable[..., Verdict]  # rule(measured, names=experiments)
     experiments: tuple[str, ...]
 
     def evaluate(self, measured: Mapping) -> Verdict:
-        """The check's verdict, or an undecided one naming what was not measured."""
+        """The rule's verdict, or an undecided one naming what was not measured."""
         try:
-            return self.check(measured)
+            return self.rule(measured, names=self.experiments)
         except MissingMeasurementError as missing:
             return Verdict("not measured", None, self.experiments, str(missing))
+
+    def on(self, replaces: Mapping[str, str]) -> "Claim":
+        """The same claim and rule, with some of its experiments replaced by others."""
+        unknown = set(replaces) - set(self.experiments)
+        if unknown:
+            raise ValueError(f"{self.id}: does not read {', '.join(sorted(unknown))}")
+        return dataclasses.replace(self, experiments=tuple(replaces.get(name, name)
+                                                           for name in self.experiments))
 
 
 def evaluate_claims(claims: Sequence[Claim], measured: Mapping) -> list[tuple[Claim, Verdict]]:
     return [(claim, claim.evaluate(measured)) for claim in claims]
+
+
+@dataclass(frozen=True)
+class CounterExperiment:
+    """The claim's runs with the cause an explanation names removed, and only that."""
+
+    removes: str  # the cause, in words
+    replaces: Mapping[str, str]  # the claim's experiment -> the same run without the cause
+
+    def evaluate(self, claim: Claim, measured: Mapping) -> Verdict:
+        return claim.on(self.replaces).evaluate(measured)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """A number an explanation states, to set beside what a bag measures.
+
+    It agrees if the measurement is within ``relative_tolerance`` of it (our threshold, fixed
+    with the explanation), or, for a ``bound``, if the measurement's magnitude does not exceed it.
+    """
+
+    quantity: str
+    value: float
+    unit: str
+    experiment: str
+    path: tuple[str, ...]  # in the experiment's summarise_run dict
+    relative_tolerance: float = 0.1
+    bound: bool = False
+
+    def compare(self, measured: Mapping) -> dict:
+        """{"quantity", "predicted", "measured", "experiment", "agrees", "text"}; measured and
+        agrees are None where the bag lacks the number."""
+        try:
+            value = float(_lookup(measured, self.experiment, *self.path))
+        except (MissingMeasurementError, TypeError):
+            value = None
+        if value is None or not math.isfinite(value):
+            agrees = None
+        elif self.bound:
+            agrees = abs(value) <= self.value
+        else:
+            agrees = abs(value - self.value) <= self.relative_tolerance * abs(self.value)
+        rule = ("at most" if self.bound
+                else f"within {self.relative_tolerance:.0%} of")
+        text = (f"{self.quantity}: predicted {rule} {format_quantity(self.value, self.unit)}, "
+                f"measured {format_quantity(value, self.unit)} ({self.experiment})")
+        return {"quantity": self.quantity, "predicted": self.value, "measured": value,
+                "experiment": self.experiment, "agrees": agrees, "text": text}
 
 
 # ---------------------------------------------------------------- formatting
@@ -213,14 +274,27 @@ def _loading(measured, names):
                    f"if below {SIMILAR_RELATIVE_RMS:.0%} for every payload")
 
 
+PAPER_REDUCTION = (13800.0, -1290.0)  # Sec. 8, PK1V and PK2V at three significant figures
+REDUCTION_TOLERANCE = (50.0, 5.0)  # half a unit of the third figure of each
+
+
+def matches_paper_reduction(pk1v: float, pk2v: float) -> bool:
+    """The reduction claim's rule: PK1V and PK2V equal to the paper's at its three figures."""
+    return all(abs(value - paper) <= tolerance for value, paper, tolerance in zip(
+        (pk1v, pk2v), PAPER_REDUCTION, REDUCTION_TOLERANCE, strict=True))
+
+
 def _reduction_gains(measured, names):
     (name,) = names
     pk1v, pk2v = _lookup(measured, name, "pk1v"), _lookup(measured, name, "pk2v")
-    holds = abs(pk1v - 13800) <= 50 and abs(pk2v + 1290) <= 5
-    return Verdict(f"PK1V = {pk1v:.6g}, PK2V = {pk2v:.6g}", holds, names,
+    mass = measured[name].get("design_mass_kg")
+    at_mass = f" at m = {mass:.4g} kg" if mass is not None else ""
+    return Verdict(f"PK1V = {pk1v:.6g}, PK2V = {pk2v:.6g}{at_mass}",
+                   matches_paper_reduction(pk1v, pk2v), names,
                    "holds if equal to the paper's values at its three significant figures "
-                   "(|PK1V - 13800| <= 50, |PK2V + 1290| <= 5); these follow from m, lambda1, "
-                   "K1 and phi1 alone, so they check the reduction, not the plant")
+                   "(|PK1V - 13800| <= 50, |PK2V + 1290| <= 5); computed from the design "
+                   "model's m and the SMC's lambda1, K1, phi1 alone: it checks the reduction's "
+                   "algebra on those values, not the plant")
 
 
 def _high_gains_vibrate(measured, names, *, smooth_limit_m):
@@ -320,10 +394,16 @@ DEFAULT_EXPERIMENTS: dict[str, tuple[str, ...]] = {
                         "smc_payload_0kg", "smc_payload_5kg"),
     "cyclic_smc_chatters": ("cyclic_smc", "cyclic_pdf_paper", "cyclic_pdf_reduced"),
     "cyclic_pdf_reduced_best": ("cyclic_pdf_reduced", "cyclic_smc", "cyclic_pdf_paper"),
+    "cyclic_smc_chatters_practice": ("cyclic_smc", "cyclic_pdf_paper_practice",
+                                     "cyclic_pdf_reduced_practice"),
+    "cyclic_pdf_reduced_best_practice": ("cyclic_pdf_reduced_practice", "cyclic_smc",
+                                         "cyclic_pdf_paper_practice"),
 }
 
 _SIMILAR = f"{SIMILAR_RELATIVE_RMS:.0%}"
 _BAND = f"(band-limited as summarised, by default above {DEFAULT_VIBRATION_BAND_HZ[0]:g} Hz)"
+_PRACTICE = ("the same PK1V / PK2V with a position loop and full position, velocity-loop and "
+             "acceleration feed-forward; not in the paper")
 _CLAIMS = {  # id: (text, paper value, check)
     "model_difference_small": (
         "Analytical and solid (high-fidelity) models from the same initial conditions differ "
@@ -356,7 +436,10 @@ _CLAIMS = {  # id: (text, paper value, check)
         "very similar responses", _loading),
     "reduction_gains": (
         "Linearising and reducing the SMC gives the PDF gains PK1V = 13800, PK2V = -1290 "
-        "(Sec. 8). Measured: the design tool's reduction.", "13800 / -1290", _reduction_gains),
+        "(Sec. 8). Measured: the design tool's reduction of the chosen SMC (K1 = 40) on the "
+        "design model's mass m; no bag: this checks the algebra given m, lambda1, K1, phi1, "
+        "not the plant (the paper gives none of m, lambda1, phi1).", "13800 / -1290",
+        _reduction_gains),
     "pdf_high_gains_vibrate": (
         "PDF with PK1V = 13800, PK2V = -1290 on the solid model vibrates around the equilibrium,"
         " the reduced gains do not (Figs. 15, 16). Measured: half peak-to-peak of the travel "
@@ -395,6 +478,12 @@ _CLAIMS = {  # id: (text, paper value, check)
         "In the 30 mm cyclic motion the reduced PDF performs best (Fig. 20). Measured: RMS "
         "travel tracking error; holds if the reduced PDF's is the smallest.",
         "reduced PDF best", _cyclic_best),
+    "cyclic_smc_chatters_practice": (
+        f"cyclic_smc_chatters with both PDF runs as FANUC drives are run ({_PRACTICE}). "
+        "Measured and decided as that claim.", "SMC chatters", _cyclic_chattering),
+    "cyclic_pdf_reduced_best_practice": (
+        f"cyclic_pdf_reduced_best with both PDF runs as FANUC drives are run ({_PRACTICE}). "
+        "Measured and decided as that claim.", "reduced PDF best", _cyclic_best),
 }
 
 
@@ -409,6 +498,5 @@ def paper_claims(experiments: Mapping[str, Sequence[str]] | None = None) -> list
         if len(names) != len(DEFAULT_EXPERIMENTS[claim_id]):
             raise ValueError(f"{claim_id}: expected {len(DEFAULT_EXPERIMENTS[claim_id])} "
                              f"experiments, got {len(names)}")
-    return [Claim(claim_id, text, paper_value, partial(check, names=chosen[claim_id]),
-                  chosen[claim_id])
+    return [Claim(claim_id, text, paper_value, check, chosen[claim_id])
             for claim_id, (text, paper_value, check) in _CLAIMS.items()]

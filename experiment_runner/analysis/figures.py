@@ -161,27 +161,37 @@ def plot_gain_comparison(runs: Sequence, path) -> Path:
     return _travel_overlay(runs, path, "Displacement vs time, different gains (paper Fig. 12)")
 
 
+def force_spectrum(t_s: np.ndarray, force_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum (N per bin, Hann window, mean removed) of a force sampled
+    at the uniform period of ``t_s``: (frequencies in Hz, amplitudes)."""
+    period = float(np.median(np.diff(t_s)))
+    window = np.hanning(len(force_n))
+    amplitude = 2.0 * np.abs(np.fft.rfft((force_n - force_n.mean()) * window)) / window.sum()
+    return np.fft.rfftfreq(len(force_n), period), amplitude
+
+
 def plot_cyclic_comparison(runs: Sequence, path) -> Path:
-    """The 30 mm cyclic motion of several controllers overlaid, and their tracking errors
-    (paper Fig. 20)."""
-    fig, (travel_ax, error_ax) = _new_figure(2, "30 mm cyclic motion (paper Fig. 20)")
-    reference_drawn = False
+    """The cyclic motion of several controllers (paper Fig. 20): each one's tracking error,
+    motor 1's force command and that command's spectrum."""
+    fig, (error_ax, force_ax, spectrum_ax) = _new_figure(3, "30 mm cyclic motion (paper Fig. 20)")
     for label, run in _arrays(runs):
-        _line(travel_ax, run.t_s, MM * run.position[:, Y], label=label)
-        if run.reference is None:
-            continue
-        if not reference_drawn:
-            _line(travel_ax, run.reference.t_s, MM * run.reference.position[:, TRAVEL],
-                  color="black", linestyle="--", label="reference")
-            reference_drawn = True
-        t, error = tracking_error_signal(run.t_s, run.position[:, Y], run.reference.t_s,
-                                         run.reference.position[:, TRAVEL])
-        _line(error_ax, t, UM * error, label=label)
-    travel_ax.set(ylabel="travel y (mm)")
-    error_ax.set(xlabel="time (s)", ylabel="tracking error (µm)")
-    for ax in (travel_ax, error_ax):
+        if run.reference is not None:
+            t, error = tracking_error_signal(run.t_s, run.position[:, Y], run.reference.t_s,
+                                             run.reference.position[:, TRAVEL])
+            _line(error_ax, t, UM * error, label=label)
+        force = run.command_force_n[:, 0]
+        _line(force_ax, run.command_t_s, force, label=label)
+        if len(force) > 1:
+            frequency, amplitude = force_spectrum(run.command_t_s, force)
+            spectrum_ax.loglog(frequency[1:], np.maximum(amplitude[1:], 1e-9), linewidth=0.8,
+                               label=label)
+    error_ax.set(ylabel="tracking error (µm)")
+    error_ax.set_yscale("symlog", linthresh=10.0)
+    force_ax.set(xlabel="time (s)", ylabel="force command, motor 1 (N)")
+    spectrum_ax.set(xlabel="frequency (Hz)", ylabel="its amplitude (N)")
+    for ax in (error_ax, force_ax, spectrum_ax):
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
+    error_ax.legend(loc="best", fontsize="x-small", ncol=2)
     return _save(fig, path)
 
 

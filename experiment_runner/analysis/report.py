@@ -2,8 +2,11 @@
 
 The report leads with the claims table (claim, paper value, measured value, the bag it was
 measured from, holds yes/no/undecided), then the claims that do not hold with what was
-measured and why, the undecided ones, and a section per experiment with its key metrics and
-figures. Paths in both files are relative to the results directory, so it can be moved whole.
+measured, their counter-experiments (the same rule on the runs without the cause an
+explanation names) and the explanation's numbers beside the bags', the undecided ones, and a
+section per experiment with its key metrics and figures. An explanation is printed only
+where a counter-experiment confirms it; the others are listed as unexplained. Paths in both
+files are relative to the results directory, so it can be moved whole.
 """
 import json
 import math
@@ -14,7 +17,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from experiment_runner.analysis.claims import Claim, Verdict, evaluate_claims, format_quantity
+from experiment_runner.analysis.claims import (
+    Claim,
+    CounterExperiment,
+    Prediction,
+    Verdict,
+    evaluate_claims,
+    format_quantity,
+)
 
 TITLE = ("Reproduction of \"Solid modeling based servo system design for a high speed micro "
          "grinding machine\"")
@@ -117,18 +127,63 @@ def _claims_table(verdicts: Sequence[tuple[Claim, Verdict]], context: _Context) 
                         f"{counts['undecided']} undecided."]
 
 
-def _disagreements(verdicts, explanations: Mapping[str, str]) -> list[str]:
+class _Disagreement(NamedTuple):
+    """A claim that does not hold, with its counter-experiments and its explanation's numbers."""
+
+    claim: Claim
+    verdict: Verdict
+    counters: list[dict]  # {"removes", "bags", "measured", "holds"}
+    predictions: list[dict]  # Prediction.compare
+
+    @property
+    def explained(self) -> bool:
+        return any(counter["holds"] for counter in self.counters)
+
+
+def _disagreement(claim, verdict, counters: Sequence[CounterExperiment],
+                  predictions: Sequence[Prediction], context: "_Context") -> _Disagreement:
+    entries = []
+    for counter in counters:
+        result = counter.evaluate(claim, context.measured)
+        entries.append({"removes": counter.removes,
+                        "bags": [context.bag(name) for name in result.bags],
+                        "measured": result.measured, "holds": result.holds})
+    return _Disagreement(claim, verdict, entries,
+                         [prediction.compare(context.measured) for prediction in predictions])
+
+
+def _agreement_word(agrees: bool | None) -> str:
+    return {True: "agrees", False: "DISAGREES", None: "not measured"}[agrees]
+
+
+def _disagreements(failing: Sequence[_Disagreement], explanations: Mapping[str, str]
+                   ) -> list[str]:
     lines = ["## Where our model disagrees with the paper, and why", ""]
-    failing = [(claim, verdict) for claim, verdict in verdicts if verdict.holds is False]
     if not failing:
         return lines + ["Every decided claim holds.", ""]
-    for claim, verdict in failing:
+    for entry in failing:
+        claim, verdict = entry.claim, entry.verdict
         lines += [f"### {claim.id}", "", claim.text, "",
                   f"- paper: {claim.paper_value}", f"- measured: {verdict.measured}",
                   f"- how it was decided, and the details: {verdict.note}"]
-        if claim.id in explanations:
-            lines.append(f"- why: {explanations[claim.id]}")
+        for counter in entry.counters:
+            bags = ", ".join(f"`{bag}`" for bag in counter["bags"])
+            lines.append(f"- counter-experiment without {counter['removes']}: "
+                         f"{counter['measured']} ({bags}): holds "
+                         f"{_holds_word(counter['holds'])}")
+        lines += [f"- explanation's number: {p['text']}: {_agreement_word(p['agrees'])}"
+                  for p in entry.predictions]
+        if entry.explained and claim.id in explanations:
+            lines.append(f"- why (confirmed by the counter-experiment): "
+                         f"{explanations[claim.id]}")
+        elif entry.counters:
+            lines.append("- unexplained: removing the cause we named does not make the claim "
+                         "hold, so that explanation is wrong or incomplete")
+        else:
+            lines.append("- unexplained: no counter-experiment")
         lines.append("")
+    unexplained = [entry.claim.id for entry in failing if not entry.explained]
+    lines += [f"Unexplained: {', '.join(unexplained) if unexplained else 'none'}.", ""]
     return lines
 
 
@@ -167,9 +222,24 @@ def _experiment_section(name, summary, figures, context: _Context) -> list[str]:
     return lines
 
 
+def _failing_fields(entry: _Disagreement | None) -> dict:
+    """metrics.json's counter-experiments, explanation numbers and "explained" of a claim that
+    does not hold (nothing for the others)."""
+    if entry is None:
+        return {}
+    return {"counter_experiments": entry.counters,
+            "explanation_numbers": [
+                {key: p[key] for key in ("quantity", "predicted", "measured", "experiment",
+                                         "agrees")} for p in entry.predictions],
+            "explained": entry.explained}
+
+
 def write_report(results_dir, measured: Mapping[str, Any], claims: Sequence[Claim],
                  figures: Sequence[ReportFigure], runs_info: Mapping[str, Mapping[str, Any]],
-                 *, explanations: Mapping[str, str] | None = None) -> tuple[Path, Path]:
+                 *, explanations: Mapping[str, str] | None = None,
+                 counter_experiments: Mapping[str, Sequence[CounterExperiment]] | None = None,
+                 predictions: Mapping[str, Sequence[Prediction]] | None = None
+                 ) -> tuple[Path, Path]:
     """Write results_dir/report.md and results_dir/metrics.json; return their paths.
 
     ``measured``: experiment name -> ``summarise_run`` dict, plus derived entries (e.g.
@@ -177,12 +247,18 @@ def write_report(results_dir, measured: Mapping[str, Any], claims: Sequence[Clai
     name -> {"bag": path, and anything worth showing, e.g. controller, plant, gains};
     ``figures``: ``ReportFigure``s (or (path, caption, experiments) tuples);
     ``explanations``: claim id -> why it does not hold, written by someone who knows the
-    model, shown beside the measured facts.
+    model, shown only where one of ``counter_experiments`` (claim id -> the runs without the
+    cause it names) makes the claim hold; ``predictions``: claim id -> the explanation's
+    numbers, compared with the bags'.
     """
     results_dir = Path(results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
     context = _Context(results_dir, runs_info, measured)
     verdicts = evaluate_claims(claims, measured)
+    failing = {claim.id: _disagreement(claim, verdict,
+                                       (counter_experiments or {}).get(claim.id, ()),
+                                       (predictions or {}).get(claim.id, ()), context)
+               for claim, verdict in verdicts if verdict.holds is False}
     figures = [ReportFigure(*figure) for figure in figures]
     experiments = list(runs_info)
 
@@ -191,7 +267,8 @@ def write_report(results_dir, measured: Mapping[str, Any], claims: Sequence[Clai
              "to this file. The metrics' definitions are in experiment_runner/analysis/"
              "metrics.py, the claims' checks in experiment_runner/analysis/claims.py.", "",
              "## Claims", "", *_claims_table(verdicts, context), "",
-             *_disagreements(verdicts, explanations or {}), *_undecided(verdicts),
+             *_disagreements(list(failing.values()), explanations or {}),
+             *_undecided(verdicts),
              "## Experiments", ""]
     for name in experiments:
         own = [figure for figure in figures if name in figure.experiments]
@@ -213,7 +290,8 @@ def write_report(results_dir, measured: Mapping[str, Any], claims: Sequence[Clai
         "claims": [{"id": claim.id, "text": claim.text, "paper_value": claim.paper_value,
                     "measured": verdict.measured, "holds": verdict.holds,
                     "bags": [context.bag(name) for name in verdict.bags],
-                    "note": verdict.note} for claim, verdict in verdicts],
+                    "note": verdict.note, **_failing_fields(failing.get(claim.id))}
+                   for claim, verdict in verdicts],
         "figures": [{"path": _relative(figure.path, results_dir), "caption": figure.caption,
                      "experiments": list(figure.experiments)} for figure in figures],
     }

@@ -161,3 +161,36 @@ def test_every_claim_has_a_text_saying_how_it_is_decided_and_a_default_mapping()
     (0.99999e-3, "m", "1 mm"), (3.17e-13, "rad", "3.17e-13 rad")])
 def test_format_quantity(value, unit, text):
     assert claims.format_quantity(value, unit) == text
+
+
+def test_a_counter_experiment_measures_the_same_claim_by_the_same_rule_on_other_runs():
+    measured = {"smc_k40_high_fidelity": summary(settling_s=0.5),
+                "smc_without_cause": summary(settling_s=0.3)}
+    (claim,) = [c for c in claims.paper_claims() if c.id == "smc_settling"]
+    counter = claims.CounterExperiment("the cause", {"smc_k40_high_fidelity": "smc_without_cause"})
+    assert claim.evaluate(measured).holds is False
+    result = counter.evaluate(claim, measured)
+    assert result.holds is True and result.bags == ("smc_without_cause",)
+    assert result.note == claim.evaluate({"smc_k40_high_fidelity": summary(settling_s=0.3)}).note
+    with pytest.raises(ValueError, match="smc_settling: does not read other"):
+        claim.on({"other": "x"})
+
+
+@pytest.mark.parametrize(("measured_value", "bound", "agrees"), [
+    (1.05, False, True), (1.2, False, False), (0.8, True, True), (-1.2, True, False),
+    (None, False, None)])
+def test_an_explanations_number_agrees_within_its_tolerance_or_bound(measured_value, bound,
+                                                                     agrees):
+    prediction = claims.Prediction("lag", 1.0, "m", "run", ("tracking", "max_abs_m"), 0.1, bound)
+    measured = {} if measured_value is None else {"run": {"tracking": {"max_abs_m":
+                                                                      measured_value}}}
+    result = prediction.compare(measured)
+    assert result["agrees"] is agrees and result["measured"] == measured_value
+    assert result["text"].startswith("lag: predicted")
+
+
+def test_the_reduction_rule_is_one_function_the_claim_reads():
+    assert claims.matches_paper_reduction(13800.0, -1290.0)
+    assert not claims.matches_paper_reduction(13742.9, -1287.3)  # 0.4 % low: rounds to 13700
+    assert verdict("reduction_gains", {"reduction": {"pk1v": 13742.9, "pk2v": -1287.3}}
+                   ).holds is False

@@ -8,9 +8,14 @@ from analysis_synthetic_runs import make_run
 
 from experiment_runner.analysis import claims, figures, metrics, report
 
+CONFIRMING = claims.CounterExperiment("the test's mass", {"reduction": "reduction_at_paper"})
+REFUTING = claims.CounterExperiment("a wrong cause", {"reduction": "reduction"})
+PREDICTION = claims.Prediction("PK1V", 14000.0, "N/m", "reduction", ("pk1v",), 0.01)
 
-@pytest.fixture
-def written(tmp_path):
+
+def write(tmp_path, counter):
+    """The report on hand-made runs: reduction_gains fails; ``counter`` is its one
+    counter-experiment."""
     results = tmp_path / "results"
     bags = {name: tmp_path / "bags" / name for name in (
         "smc_k40_high_fidelity", "pdf_reduced_high_fidelity", "cyclic_smc")}
@@ -18,6 +23,7 @@ def written(tmp_path):
         damping=1.0 - 1e-9, vibration_m=1e-8), "cyclic_smc": make_run(dither_n=1.0)}
     measured = {name: metrics.summarise_run(run) for name, run in runs.items()}
     measured["reduction"] = {"pk1v": 14000.0, "pk2v": -1290.0}  # off the paper: must fail
+    measured["reduction_at_paper"] = {"pk1v": 13800.0, "pk2v": -1290.0}
     figure = figures.plot_step_responses(
         [(name, run) for name, run in runs.items()], results / "figures" / "steps.png")
     runs_info = {name: {"bag": path, "controller": name.split("_")[0]}
@@ -26,8 +32,15 @@ def written(tmp_path):
     paths = report.write_report(
         results, measured, all_claims,
         [report.ReportFigure(figure, "Step responses", ("smc_k40_high_fidelity",))], runs_info,
-        explanations={"reduction_gains": "a test explanation"})
+        explanations={"reduction_gains": "a test explanation"},
+        counter_experiments={"reduction_gains": (counter,)},
+        predictions={"reduction_gains": (PREDICTION,)})
     return results, paths, all_claims, bags, measured
+
+
+@pytest.fixture
+def written(tmp_path):
+    return write(tmp_path, CONFIRMING)
 
 
 def claims_table(text):
@@ -67,7 +80,27 @@ def test_report_sections_embed_figures_and_explain_failures(written):
     for claim_id in failing:
         assert f"### {claim_id}" in text
     assert "reduction_gains" in failing
-    assert "- why: a test explanation" in text.split("### reduction_gains", 1)[1]
+    section = text.split("### reduction_gains", 1)[1]
+    assert "- why (confirmed by the counter-experiment): a test explanation" in section
+    assert "counter-experiment without the test's mass: PK1V = 13800" in section
+    assert "PK1V: predicted within 1% of 1.4e+04 N/m, measured 1.4e+04 N/m" in section
+    entry = next(c for c in payload["claims"] if c["id"] == "reduction_gains")
+    assert entry["counter_experiments"] == [
+        {"removes": "the test's mass", "bags": ["reduction_at_paper (derived)"],
+         "measured": "PK1V = 13800, PK2V = -1290", "holds": True}]
+    assert entry["explained"] is True and entry["explanation_numbers"][0]["agrees"] is True
+    assert all("counter_experiments" not in c for c in payload["claims"] if c["holds"])
+
+
+def test_an_explanation_its_counter_experiment_does_not_confirm_is_not_printed(tmp_path):
+    _, (report_md, metrics_json), *_ = write(tmp_path, REFUTING)
+    section = report_md.read_text().split("### reduction_gains", 1)[1].split("###", 1)[0]
+    assert "a test explanation" not in section
+    assert "- unexplained: removing the cause we named" in section
+    assert "Unexplained: reduction_gains" in report_md.read_text()
+    entry = next(c for c in json.loads(metrics_json.read_text())["claims"]
+                 if c["id"] == "reduction_gains")
+    assert entry["counter_experiments"][0]["holds"] is False and entry["explained"] is False
 
 
 def test_metrics_json_carries_the_bags_and_the_measurements(written):

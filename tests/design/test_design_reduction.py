@@ -4,6 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from experiment_runner.analysis.claims import matches_paper_reduction
 from experiment_runner.design.reduction import (
     assess,
     closed_form_gains,
@@ -15,6 +16,7 @@ from experiment_runner.design.reduction import (
     sampled_loop,
     scaled_gains,
 )
+from experiment_runner.paper import at_paper_mass
 from platform_sim import contract
 from platform_sim.config import LoopConfig, PlantConfig
 from platform_sim.machine import EmulatedMachine
@@ -27,14 +29,17 @@ HIGH = PdfParameters(pk1v=13800.0, pk2v=-1290.0, feedback_source="scales")
 ONE_SAMPLE_DELAY = DriveParameters(computation_delay_s=1e-3)
 
 
-def test_reduction_equals_the_closed_form_and_lands_near_the_papers_gains():
+def test_reduction_equals_the_closed_form_and_gives_the_papers_gains_at_their_mass():
+    """The algebra, by the reduction claim's own rule (claims.matches_paper_reduction): on the
+    mass the paper's PK1V implies, PK2V (which the mass does not fix) is the paper's too."""
     smc = SmcParameters()
     reduction = reduce_smc_to_pdf(smc)
     pk1v, pk2v = closed_form_gains(smc)
     np.testing.assert_allclose(reduction.pk1v, pk1v, rtol=1e-10)
     np.testing.assert_allclose(reduction.pk2v, pk2v, rtol=1e-10)
-    assert reduction.pk1v_mean == pytest.approx(13800.0, rel=0.005)
-    assert reduction.pk2v_mean == pytest.approx(-1290.0, rel=0.005)
+    at_paper = reduce_smc_to_pdf(at_paper_mass(smc))
+    assert at_paper.pk1v_mean == pytest.approx(13800.0, rel=1e-12)
+    assert matches_paper_reduction(at_paper.pk1v_mean, at_paper.pk2v_mean)
     assert reduction.pk1v[0] / reduction.pk1v[1] == pytest.approx(0.054 / 0.046)  # d2 : d1
     numerator, denominator = reduction.controller_polynomials()
     np.testing.assert_allclose(numerator, [reduction.pk2v_mean, -reduction.pk1v_mean])

@@ -101,8 +101,11 @@ def test_run_paper_experiments_writes_a_report_whose_bags_exist(tmp_path):
         assert entry["metrics"]["travel"]["settled"]
         assert f"`{entry['bag']}`" in report
     for claim in metrics["claims"]:
-        for bag in claim["bags"]:
+        counter_bags = [bag for counter in claim.get("counter_experiments", [])
+                        for bag in counter["bags"]]
+        for bag in claim["bags"] + counter_bags:
             assert (results / bag).is_dir() or bag.endswith(("(derived)", "(not run)")), bag
+        assert ("counter_experiments" in claim) == (claim["holds"] is False)
     reduction = next(c for c in metrics["claims"] if c["id"] == "reduction_gains")
     assert reduction["holds"] is not None
     assert all((results / figure["path"]).is_file() for figure in metrics["figures"])

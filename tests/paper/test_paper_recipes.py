@@ -83,3 +83,45 @@ def test_the_reduction_is_the_smc_layer_gain_and_is_proportional_to_the_mass():
 
 def test_every_explanation_names_a_claim():
     assert set(paper.claim_explanations(paper.PaperSettings())) <= set(DEFAULT_EXPERIMENTS)
+
+
+def _leaves(tree, prefix=""):
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            yield from _leaves(value, f"{prefix}{key}.")
+    else:
+        yield prefix.rstrip("."), tree
+
+
+def test_each_counter_experiment_changes_only_the_cause_it_names(names):
+    """A counter-experiment's run is the run it replaces with one setting changed (two for
+    the gains of a moved pole, PK1V and PK2V); every claim with an explanation has one."""
+    experiments = {recipe.name: recipe.experiment for recipe in paper.paper_recipes()}
+    counters = paper.counter_experiments()
+    assert set(paper.claim_explanations(paper.PaperSettings())) <= set(counters)
+    for claim_id, claim_counters in counters.items():
+        for counter in claim_counters:
+            assert set(counter.replaces) <= set(DEFAULT_EXPERIMENTS[claim_id]), claim_id
+            for original, replacement in counter.replaces.items():
+                if original in DERIVED:
+                    continue
+                before = dict(_leaves(experiments[original].to_dict()))
+                after = dict(_leaves(experiments[replacement].to_dict()))
+                changed = {key for key in before if before[key] != after[key]} - {"name"}
+                assert 1 <= len(changed) <= 2, (replacement, changed)
+    for predictions in paper.claim_predictions(paper.PaperSettings()).values():
+        assert {p.experiment for p in predictions} <= names
+
+
+def test_the_practice_runs_keep_the_gains_and_add_the_feedforwards():
+    recipes = {recipe.name: recipe.experiment for recipe in paper.paper_recipes()}
+    for tag in ("paper", "reduced"):
+        literal = recipes[f"cyclic_pdf_{tag}"].controller_config()
+        practice = recipes[f"cyclic_pdf_{tag}_practice"].controller_config()
+        assert (practice.pk1v, practice.pk2v) == (literal.pk1v, literal.pk2v)
+        assert literal.velocity_loop_feedforward == literal.acceleration_feedforward == 0.0
+        assert (practice.velocity_feedforward, practice.velocity_loop_feedforward,
+                practice.acceleration_feedforward) == (1.0, 1.0, 1.0)
+        assert practice.position_gain_per_s == paper.PaperSettings().practice_position_gain_per_s
+    assert paper.smc_reduction(paper.at_paper_mass(SmcParameters(k1=40.0)))["pk1v"] == (
+        pytest.approx(13800.0, rel=1e-12))
