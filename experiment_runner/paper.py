@@ -88,8 +88,8 @@ class PaperSettings:
     # 100 % on all three paths, as a drive that follows an interpolated path is set up: the
     # move command into the velocity command (FANUC feed-forward coefficient), the reference
     # velocity into the velocity loop (no I-P lag) and the reference acceleration times each
-    # motor's mass share into the force (FANUC velocity feed-forward coefficient, with the load
-    # inertia ratio of the design model).
+    # motor's share of the design model's mass into the force (FANUC velocity feed-forward
+    # coefficient).
     practice_position_gain_per_s: float = 3.0
 
     def scaled(self, factor: float) -> "PaperSettings":

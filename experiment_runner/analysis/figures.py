@@ -185,13 +185,14 @@ def plot_cyclic_comparison(runs: Sequence, path) -> Path:
             frequency, amplitude = force_spectrum(run.command_t_s, force)
             spectrum_ax.loglog(frequency[1:], np.maximum(amplitude[1:], 1e-9), linewidth=0.8,
                                label=label)
-    error_ax.set(ylabel="tracking error (µm)")
+    error_ax.set(ylabel="travel error (µm)")
     error_ax.set_yscale("symlog", linthresh=10.0)
-    force_ax.set(xlabel="time (s)", ylabel="force command, motor 1 (N)")
-    spectrum_ax.set(xlabel="frequency (Hz)", ylabel="its amplitude (N)")
+    force_ax.set(xlabel="time (s)", ylabel="motor 1 cmd (N)")
+    spectrum_ax.set(xlabel="frequency (Hz)", ylabel="its spectrum (N)")
     for ax in (error_ax, force_ax, spectrum_ax):
         ax.grid(True, alpha=0.3)
-    error_ax.legend(loc="best", fontsize="x-small", ncol=2)
+    handles, labels = error_ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", fontsize="x-small", ncol=2)
     return _save(fig, path)
 
 
