@@ -7,7 +7,7 @@ r_i its reference (``r1 = r_y - d1 r_xi``, ``r2 = r_y + d2 r_xi``)::
         Vcmd_i = Kpos (r_i - y_i) + kvff dr_i / T_p  -+ k_s sigma / 2       (held over T_p)
     velocity loop, every velocity-loop period T_v (the period compute() is called at):
         z_i   += T_v (Vcmd_i - v_i)                        (clamped: |g PK1V z_i| <= limit)
-        F_i    = g (PK1V z_i + PK2V (v_i - kvlff r_i')) + kaff m_i r_i''
+        F_i    = g (PK1V z_i + PK2V (v_i - kvlff dr_i / T_p)) + kaff m_i r_i''
                                                            -> torque filter -> notch -> clip
 
 ``dr_i`` is the reference's increment over the position period (the move command an
@@ -20,10 +20,13 @@ Since ``integral(Vcmd - v) = kvff (r - y) + Kpos integral(r - y)`` (kvff = 1), K
 integral action that removes the Coulomb-friction offset (notes 3(a)). With kvlff = 0 (the
 paper's law) the P term acts on the measured velocity alone, so a ramp at speed v lags by
 |PK2V| v / PK1V (11 mm at the 30 mm, 1 s cycloid's peak speed with either gain set); kaff
-does not remove that lag. The velocity-loop feed-forward kvlff feeds the motor's reference
-velocity r_i' into the P term: in a steady ramp (F = 0, v_i = r_i') the integral term holds
-g PK1V z_i = -g PK2V (1 - kvlff) v, so the lag is (1 - kvlff) |PK2V| v / PK1V and vanishes
-with kvlff = 1 (the P term then acts on the velocity error, a PI velocity loop).
+does not remove that lag. The velocity-loop feed-forward kvlff feeds the move command's
+velocity dr_i / T_p into the P term: in a steady ramp (F = 0, v_i = dr_i / T_p = v) the
+integral term holds g PK1V z_i = -g PK2V (1 - kvlff) v, so the lag is
+(1 - kvlff) |PK2V| v / PK1V and vanishes with kvlff = 1 (the P term then acts on the velocity
+error, a PI velocity loop). The move command, not the reference's r_i', because it is the
+reference velocity as the scales' differenced velocity sees it, half a position period old:
+with r_i' the loop would drive v(t - T/2) onto r'(t) and lead by T v / 2 on a curved move.
 
 An injected test signal e_i (``excitation``, see ``laws/excitation.py``) is added to r_i
 (``position_command``), to Vcmd_i at every velocity-loop period (``velocity_command``, FANUC's
@@ -88,8 +91,9 @@ class PdfParameters:
         "kvff, FANUC position feed-forward coefficient: fraction of the move command fed into"
         " the velocity command (1 with Kpos = 0 to track at all)", low=0.0, high=1.0))
     velocity_loop_feedforward: float = field(default=0.0, metadata=spec(
-        "kvlff, velocity-loop feed-forward: fraction of the motor's reference velocity the"
-        " PK2V term acts on besides the measured one, PK2V (v_i - kvlff r_i'); 0 = the paper's"
+        "kvlff, velocity-loop feed-forward: fraction of the move command's velocity dr_i / T_p"
+        " the PK2V term acts on besides the measured one, PK2V (v_i - kvlff dr_i / T_p); 0 = the"
+        " paper's"
         " I-P (a ramp lags |PK2V| v / PK1V), 1 = no steady lag", low=0.0, high=1.0))
     acceleration_feedforward: float = field(default=0.0, metadata=spec(
         "kaff, FANUC velocity feed-forward coefficient: kaff m_i r_i'' added to the force"
@@ -317,6 +321,7 @@ class PdfServo:
         # cheaper than numpy's, with the same IEEE operations and so the same values.
         self._integrator_m = [0.0, 0.0]
         self._velocity_command = [0.0, 0.0]
+        self._move_velocity = [0.0, 0.0]  # dr_i / T_p of the last position-loop period
         self._previous_reference: list[float] | None = None
         self._ticks = 0
         self.sync_error_m = 0.0
@@ -387,9 +392,10 @@ class PdfServo:
         sync = p.tandem_sync_gain * self.sync_error_m / 2.0
         kpos, kvff, period = (p.position_gain_per_s, p.velocity_feedforward,
                               p.position_loop_period_s)
-        self._velocity_command = [
-            kpos * (r1 - y1) + kvff * (r1 - previous[0]) / period + sync * -1.0,
-            kpos * (r2 - y2) + kvff * (r2 - previous[1]) / period + sync * 1.0]
+        move1, move2 = (r1 - previous[0]) / period, (r2 - previous[1]) / period
+        self._move_velocity = [move1, move2]
+        self._velocity_command = [kpos * (r1 - y1) + kvff * move1 + sync * -1.0,
+                                  kpos * (r2 - y2) + kvff * move2 + sync * 1.0]
         if 0.0 < p.sync_error_limit_m < abs(self.sync_error_m):
             self.alarms.add(SYNC_ERROR_ALARM)
         else:
@@ -420,11 +426,8 @@ class PdfServo:
         z1 = clip(z1 + self.period_s * ((vc1 + added[0]) - v1), -bound, bound)
         z2 = clip(z2 + self.period_s * ((vc2 + added[1]) - v2), -bound, bound)
         a1, a2 = (self._motor_geometry @ reference.acceleration).tolist()
-        if velocity_share:  # the P term's velocity: measured, less the fed-forward share
-            w1, w2 = (self._motor_geometry @ reference.velocity).tolist()
-            p1, p2 = v1 - velocity_share * w1, v2 - velocity_share * w2
-        else:
-            p1, p2 = v1, v2
+        move1, move2 = self._move_velocity  # the P term's velocity, less the fed-forward share
+        p1, p2 = v1 - velocity_share * move1, v2 - velocity_share * move2
         added = injected if injection == "force" else (0.0, 0.0)
         f1 = g * (pk1v * z1 + pk2v * p1) + acceleration_gain[0] * a1 + added[0]
         f2 = g * (pk1v * z2 + pk2v * p2) + acceleration_gain[1] * a2 + added[1]

@@ -68,13 +68,13 @@ def test_velocity_step_response_follows_the_continuous_c_of_s():
     assert np.max(np.abs(law[1:] - continuous)) <= params.pk1v * period * (1 + 1e-9)
 
 
-def test_velocity_loop_feedforward_moves_the_p_term_onto_the_reference_velocity():
-    """kvlff adds -g PK2V kvlff r_i' to each motor's force, sample for sample, r_i' the
-    motor's share of the reference velocity (r_y' - d1 r_xi', r_y' + d2 r_xi')."""
+def test_velocity_loop_feedforward_moves_the_p_term_onto_the_move_command():
+    """kvlff adds -g PK2V kvlff dr_i / T to each motor's force, sample for sample, dr_i the
+    motor's move command over the period (from the platform's own position at the first)."""
     period, share, g = 1e-3, 0.7, 1.25
     rng = np.random.default_rng(3)
     velocity = rng.normal(scale=0.01, size=(200, 2))  # measured travel and yaw velocity
-    reference_velocity = rng.normal(scale=0.01, size=(200, 2))
+    reference = np.cumsum(rng.normal(scale=1e-5, size=(200, 2)), axis=0)  # r_y, r_xi
     platform = PlatformParameters()
     forces = {}
     for kvlff in (0.0, share):
@@ -82,11 +82,11 @@ def test_velocity_loop_feedforward_moves_the_p_term_onto_the_reference_velocity(
                          platform, period)
         forces[kvlff] = np.array([
             servo.compute(measurement(round(k * period * 1e9), v=v, w=w),
-                          ReferenceSample(np.zeros(2), reference, np.zeros(2)))
-            for k, ((v, w), reference) in enumerate(zip(velocity, reference_velocity,
-                                                        strict=True))])
-    per_motor = reference_velocity @ np.array([[1.0, 1.0], [-platform.d1_m, platform.d2_m]])
-    expected = -g * PdfParameters().pk2v * share * per_motor
+                          ReferenceSample(position, np.zeros(2), np.zeros(2)))
+            for k, ((v, w), position) in enumerate(zip(velocity, reference, strict=True))])
+    per_motor = reference @ np.array([[1.0, 1.0], [-platform.d1_m, platform.d2_m]])
+    move = np.diff(per_motor, axis=0, prepend=0.0) / period  # the platform starts at 0
+    expected = -g * PdfParameters().pk2v * share * move
     np.testing.assert_allclose(forces[share] - forces[0.0], expected, rtol=0,
                                atol=1e-12 * np.abs(expected).max())
 
@@ -95,8 +95,8 @@ def test_velocity_loop_feedforward_moves_the_p_term_onto_the_reference_velocity(
 def test_a_ramp_lags_by_the_closed_form_and_not_at_all_with_full_feedforward(kvlff):
     """On the linear plant (no friction, no air damping) measuring its scales, a steady ramp
     at v needs no force, so the integral term holds -g PK2V (1 - kvlff) v and the travel lags
-    by (1 - kvlff) |PK2V| v / PK1V exactly (the differenced scales sum to the travel): the
-    paper's I-P lag with kvlff = 0, none with 1."""
+    by (1 - kvlff) |PK2V| v / PK1V exactly (the differenced scales sum to the travel, the
+    move command is v): the paper's I-P lag with kvlff = 0, none with 1."""
     period, speed = 1e-3, 0.01
     platform = replace(frictionless(), air_damping_n_s_m=0.0)
     params = pdf(period, velocity_loop_feedforward=kvlff, feedback_source="scales")
