@@ -38,6 +38,10 @@ class LoopConfig:
         "servo alarm: a motor held at its force limit this long (simulated time) disables the "
         "drives; 0 = off. A limit cycle that only touches the limit is a result, not an alarm",
         "s", 0.0, 3600.0))
+    pause_at_step: int = field(default=0, metadata=spec(
+        "lockstep only: hold the state of this step back until the parameter changes (a "
+        "breakpoint: services called meanwhile act from this step's command on); 0 = none",
+        "", 0, 2**40))
     max_steps: int = field(default=0, metadata=spec(
         "steps to run, then stop stepping and report 'finished'; 0 = unbounded", "", 0,
         2**40, read_only=True))

@@ -14,6 +14,7 @@ STATE_TOPIC = "/platform/state"
 COMMAND_TOPIC = "/servo/command"
 TRAJECTORY_TOPIC = "/experiment/trajectory"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+PLANT_HARDWARE_ID = "emulated_platform"  # hardware_id of the plant's /diagnostics status
 
 STATE_FRAME = "platform_base"
 

@@ -54,29 +54,52 @@ class EmulatedMachine:
             raise ValueError(f"fidelity: {fidelity!r} is not one of {', '.join(FIDELITIES)}")
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s: must be a positive finite time, got {period_s}")
-        if drive.computation_delay_s > period_s:
+        self.fidelity, self.period_s = fidelity, period_s
+        self.period_ns = round(period_s * 1e9)
+        self._requested_substeps = substeps
+        self._build(platform, drive, disturbances)
+        self.reset()
+
+    def _build(self, platform: PlatformParameters, drive: DriveParameters,
+               disturbances: Disturbances | None) -> None:
+        """Model and integrator for these parameters (ValueError before any change)."""
+        if drive.computation_delay_s > self.period_s:
             raise ValueError(f"computation_delay_s: {drive.computation_delay_s} s is longer"
-                             f" than the period {period_s} s")
+                             f" than the period {self.period_s} s")
         if disturbances is not None and disturbances.is_zero:
             disturbances = None
-        if substeps is None:
-            substeps = self.default_substeps(period_s, disturbances)
-        self.fidelity, self.platform, self.drive = fidelity, platform, drive
-        self.period_s = period_s
-        self.period_ns = round(period_s * 1e9)
-        self.model = (AnalyticalPlatform(platform) if fidelity == "analytical"
+        substeps = self._requested_substeps or self.default_substeps(self.period_s, disturbances)
+        self.platform, self.drive = platform, drive
+        self.model = (AnalyticalPlatform(platform) if self.fidelity == "analytical"
                       else HighFidelityPlatform(platform))
         self.integrator = PiecewiseExactIntegrator(
             self.model.linear_plant, self.model.friction_step_factory,
-            drive.current_loop_time_constant_s, period_s, substeps, drive.computation_delay_s)
+            drive.current_loop_time_constant_s, self.period_s, substeps,
+            drive.computation_delay_s)
         self.substeps = substeps
         self.disturbances = disturbances
-        self._substep_middles_s = (np.arange(substeps) + 0.5) * (period_s / substeps)
+        self._substep_middles_s = (np.arange(substeps) + 0.5) * (self.period_s / substeps)
         self._force_limit_n = drive.force_limit_n
         self._resolution_m = drive.scale_resolution_m
         self._travel_limit_m = platform.travel_limit_m
         self._ones = np.ones(self.integrator.n_states)
-        self.reset()
+
+    def reconfigure(self, platform: PlatformParameters, drive: DriveParameters,
+                    disturbances: Disturbances | None = None) -> None:
+        """New platform, drive and disturbance parameters from the next period on.
+
+        The state (friction contacts stuck or sliding included), the step and the held command
+        carry over, so a live parameter change acts like a change of the machine between two
+        periods. ValueError, and the machine unchanged, if the new set does not fit (a delay
+        longer than the period, a travel limit the platform is already beyond).
+        """
+        state, stuck = self.integrator.state.copy(), list(self.integrator.stuck)
+        travel = float(self._measurement.position[Y])
+        if abs(travel) > platform.travel_limit_m:
+            raise ValueError(f"travel_limit_m: the platform is at {travel:.6g} m, beyond"
+                             f" +-{platform.travel_limit_m} m")
+        self._build(platform, drive, disturbances)
+        self.integrator.reset(state, stuck)
 
     @staticmethod
     def default_substeps(period_s: float, disturbances: Disturbances | None) -> int:

@@ -1,9 +1,12 @@
 """The plant node: the emulated platform and drives, stepped in lockstep with a controller.
 
 Publishes /clock and /platform/state once per control period and advances when the command
-stamped with that state's time arrives on /servo/command (see platform_sim.lockstep). Drive
-states (servo on/off, emergency stop, alarm reset) are services; the drive state, alarms and the
-counts of rejected commands are on /diagnostics.
+stamped with that state's time arrives on /servo/command (see platform_sim.lockstep). The drives'
+state machine is platform_sim.drive_state's: servo on/off, emergency stop and alarm reset are
+services onto it, the watchdogs raise its alarm, and its state, the alarms and the counts of
+rejected commands are on /diagnostics. A disabled drive lets the platform coast: time and states
+go on. Parameter sets are checked whole and apply from the next step, or are refused with the
+parameter's name and why; the read-only parameters (fidelity, period, ...) refuse every set.
 
 A process that hosts the node (the experiment runner does, to record) may pass a ``tap``: it is
 handed the exact CDR bytes of every step's /clock and state as they are published and of every
@@ -14,6 +17,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -22,13 +26,12 @@ from std_srvs.srv import SetBool, Trigger
 
 from platform_sim import contract, messages
 from platform_sim.config import PlantConfig
+from platform_sim.drive_state import FAULT, Drives
 from platform_sim.lockstep import LockstepProtocol
 from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS, PER_STEP_QOS
 from platform_sim.machine import PlantFault
 from platform_sim.node_main import spin_node
 from platform_sim.ros_parameters import ParameterSet
-
-HARDWARE_ID = "emulated_platform"
 
 # (topic, CDR bytes, stamp in ns): called once per step and per-step topic, repeats possible.
 StepTap = Callable[[str, bytes, int], None]
@@ -47,14 +50,13 @@ class PlantNode(Node):
         loop = self.config.loop
         self.machine = self.config.build_machine()
         self.measurement = self.machine.reset(self.config.initial_position)
+        self.drives = Drives(self.machine, loop.saturation_alarm_s)
         self.protocol = LockstepProtocol(self.machine.period_ns, loop.max_steps)
-        self.servo_enabled = True
-        self.alarm = ""  # non-empty: the drives are disabled until reset
         self.last_reason = ""
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._waiting_since = time.monotonic()
         self._loop_started = self.loop_wall_s = 0.0  # wall time of steps 1..last (the steady loop)
-        self._saturated_steps = [0, 0]  # per motor: consecutive periods at the force limit
+        self._announced_pause = -1  # the step whose pause /diagnostics has reported
 
         self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, PER_STEP_QOS,
                                                event_callbacks=NO_PUBLISHER_EVENTS)
@@ -67,12 +69,12 @@ class PlantNode(Node):
         self.create_service(SetBool, "/platform/servo_on", self._on_servo_on)
         self.create_service(Trigger, "/platform/emergency_stop", self._on_emergency_stop)
         self.create_service(Trigger, "/platform/reset_alarm", self._on_reset_alarm)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         if loop.lockstep:
             self.create_timer(0.02, self._on_tick, clock=self._wall)
         else:
             self._held_forces, self._held_step = np.zeros(2), None
-            self.create_timer(loop.period_s / loop.real_time_factor, self._on_free_run_tick,
-                              clock=self._wall)
+            self._free_run_timer = self._start_free_run_timer()
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
         self._state_msgs = self._step0_msgs = self._messages_for(self.measurement)
         if loop.lockstep:
@@ -82,12 +84,47 @@ class PlantNode(Node):
             f"{self.config.fidelity} plant, period {loop.period_s * 1e3:g} ms, "
             f"{'lockstep' if loop.lockstep else 'free-running'}")
 
+    # -- parameters ------------------------------------------------------------------------
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        """The whole new set checked (ranges, consistency, the machine's own checks), then
+        applied between two steps; a set that does not fit is refused and changes nothing."""
+        result, value = self.params.validate_change(params)
+        if not result.successful or value is None:
+            return result
+        old = self.config
+        try:
+            if (value.platform, value.drive, value.disturbances) != (
+                    old.platform, old.drive, old.disturbances):
+                self.machine.reconfigure(value.platform, value.drive, value.disturbances)
+            self.drives.configure(value.loop.saturation_alarm_s)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.config = value
+        self.get_logger().info(f"set {', '.join(f'{p.name}={p.value}' for p in params)}")
+        if not value.loop.lockstep and value.loop.real_time_factor != old.loop.real_time_factor:
+            self.destroy_timer(self._free_run_timer)
+            self._free_run_timer = self._start_free_run_timer()
+        if value.loop.lockstep:
+            self._publish_if_allowed()  # the new pause step may release the held state
+        return result
+
     # -- the loop ------------------------------------------------------------------------
     def _messages_for(self, m: contract.PlatformMeasurement):
         return messages.clock_cdr(m.time_ns), messages.encode_state(m)
 
+    @property
+    def paused(self) -> bool:
+        """Holding the current step's state back (``loop.pause_at_step``)."""
+        pause = self.config.loop.pause_at_step
+        return 0 < pause == self.protocol.step and self.protocol.may_publish()
+
     def _publish_if_allowed(self) -> None:
-        if self.alarm or not self.protocol.may_publish():
+        if self.drives.state == FAULT or not self.protocol.may_publish():
+            return
+        if self.paused:
+            if self._announced_pause != self.protocol.step:
+                self._announced_pause = self.protocol.step
+                self._publish_diagnostics()
             return
         self._publish_state()
         self.protocol.mark_published()
@@ -121,8 +158,8 @@ class PlantNode(Node):
         if kind != "current":
             self._reject(kind, f"stamp {stamp_ns} ns while at step {self.protocol.step}")
             return
-        if self.alarm:
-            self.protocol.counts["ignored_in_alarm"] += 1
+        if self.drives.state == FAULT:
+            self.protocol.counts["ignored_after_fault"] += 1
             return
         step = self.protocol.step
         more = self._step(forces)
@@ -134,17 +171,17 @@ class PlantNode(Node):
 
     def _step(self, forces: np.ndarray) -> bool:
         """Advance one period; False if the step did not happen or the run is over."""
-        if not self.servo_enabled:
-            forces = np.zeros(2)
+        state = self.drives.state
         try:
-            self.measurement = self.machine.advance(forces)
+            self.measurement = self.drives.advance(forces)
         except ValueError as exc:
             self._reject("invalid_command", str(exc))
             return False
-        except PlantFault as exc:
-            self._raise_alarm(f"plant fault at step {self.protocol.step}: {exc}")
+        except PlantFault:
+            self._report_drive_state()
             return False
-        self._watch_saturation()
+        if self.drives.state != state:  # an alarm raised by the step
+            self._report_drive_state()
         self.protocol.advanced()
         self.protocol.counts["applied_commands"] += 1
         if self.protocol.step == 1:
@@ -159,6 +196,11 @@ class PlantNode(Node):
         return True
 
     # -- free-running (real-time) mode: the plant keeps time, the last command holds -------
+    def _start_free_run_timer(self):
+        loop = self.config.loop
+        return self.create_timer(loop.period_s / loop.real_time_factor, self._on_free_run_tick,
+                                 clock=self._wall)
+
     def _hold_command(self, cdr: bytes, stamp_ns: int, forces: np.ndarray) -> None:
         step, rest = divmod(stamp_ns, self.machine.period_ns)
         if rest or step > self.protocol.step:
@@ -170,93 +212,78 @@ class PlantNode(Node):
             self._tap(contract.COMMAND_TOPIC, cdr, stamp_ns)
 
     def _on_free_run_tick(self) -> None:
-        if self.alarm or self.protocol.finished:
+        if self.drives.state == FAULT or self.protocol.finished:
             return
         late = self.protocol.step - (self._held_step if self._held_step is not None else 0)
-        if self._held_step is not None and late > self.config.loop.missed_commands_limit:
-            self._raise_alarm(f"watchdog: no fresh command for {late} periods (controller "
-                              "stopped, hung or too slow for real time)")
-            return
+        if (self._held_step is not None and late > self.config.loop.missed_commands_limit
+                and not self.drives.latched):
+            self._alarm(f"watchdog: no fresh command for {late} periods (controller "
+                        "stopped, hung or too slow for real time)")
         if self._step(self._held_forces):
             self._state_msgs = self._messages_for(self.measurement)
             self._publish_state()
-
-    def _watch_saturation(self) -> None:
-        """The drives' overload alarm: a motor at its limit for saturation_alarm_s."""
-        limit_s = self.config.loop.saturation_alarm_s
-        if not limit_s:
-            return
-        at_limit_n = 0.999 * self.config.drive.force_limit_n
-        self._saturated_steps = [n + 1 if abs(f) >= at_limit_n else 0 for n, f in
-                                 zip(self._saturated_steps, self.measurement.applied_force_n,
-                                     strict=True)]
-        held = max(self._saturated_steps)
-        if held * self.config.loop.period_s >= limit_s:
-            motor = self._saturated_steps.index(held) + 1
-            self._raise_alarm(f"force saturation: motor {motor} at its "
-                              f"{self.config.drive.force_limit_n:g} N limit for "
-                              f"{held * self.config.loop.period_s:g} s")
 
     def _on_tick(self) -> None:
         now = time.monotonic()
         if self.protocol.in_handshake:
             due = now - self._last_handshake >= self.config.loop.handshake_interval_s
-            if due and not self.alarm:
+            if due and not self.drives.state == FAULT:
                 self._last_handshake = now
                 clock_msg, state_msg = self._step0_msgs
                 self.clock_pub.publish(clock_msg)
                 self.state_pub.publish(state_msg)
             return
-        if (self.protocol.awaiting_command and not self.alarm
+        if (self.protocol.awaiting_command and not self.drives.latched
                 and now - self._waiting_since > self.config.loop.command_timeout_s):
-            self._raise_alarm(f"watchdog: no command for step {self.protocol.step} within "
-                              f"{self.config.loop.command_timeout_s:g} s (controller stopped "
-                              "or hung)")
+            self._alarm(f"watchdog: no command for step {self.protocol.step} within "
+                        f"{self.config.loop.command_timeout_s:g} s (controller stopped "
+                        "or hung)")
 
     # -- drive states ----------------------------------------------------------------------
-    def _raise_alarm(self, cause: str) -> None:
-        self.alarm = cause
-        self.get_logger().error(f"drives disabled: {cause}")
+    def _alarm(self, cause: str) -> None:
+        self.drives.raise_alarm(cause)
+        self._report_drive_state()
+
+    def _report_drive_state(self) -> None:
+        if self.drives.latched:
+            self.get_logger().error(f"drives disabled: {self.drives.description}")
         self._publish_diagnostics()
 
     def _on_servo_on(self, request: SetBool.Request, response: SetBool.Response):
-        self.servo_enabled = bool(request.data)
-        response.success, response.message = True, f"servo {'on' if request.data else 'off'}"
+        response.success, response.message = self.drives.servo_on(bool(request.data))
         self._publish_diagnostics()
         return response
 
     def _on_emergency_stop(self, request: Trigger.Request, response: Trigger.Response):
-        self.servo_enabled = False
-        self._raise_alarm("emergency stop")
-        response.success, response.message = True, "emergency stop: drives disabled"
+        response.success, response.message = True, self.drives.emergency_stop()
+        self._report_drive_state()
         return response
 
     def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
-        cleared, self.alarm = self.alarm, ""
-        self.servo_enabled = True
-        self._saturated_steps = [0, 0]
-        self._waiting_since = time.monotonic()
-        response.success = True
-        response.message = f"cleared: {cleared}" if cleared else "no alarm"
-        self.protocol.resend_current()  # its command may have come during the alarm
-        self._publish_if_allowed()
+        response.success, response.message = self.drives.reset()
+        self._waiting_since = time.monotonic()  # the lockstep watchdog starts again
         self._publish_diagnostics()
         return response
 
     def _publish_diagnostics(self) -> None:
-        if self.alarm:
-            level, text = "ERROR", self.alarm
+        drives = self.drives
+        if drives.latched:
+            level, text = "ERROR", drives.description
         elif self.protocol.finished:
             level, text = "OK", f"finished {self.protocol.step} steps"
+        elif self.paused:
+            level, text = "OK", f"paused at step {self.protocol.step} (loop.pause_at_step)"
         elif self.last_reason:
             level, text = "WARN", f"rejected commands; last: {self.last_reason}"
         else:
-            level, text = "OK", "servo on" if self.servo_enabled else "servo off"
+            level, text = "OK", drives.state
         values = {"step": self.protocol.step, "sim_time_ns": self.protocol.stamp_ns,
-                  "servo_enabled": self.servo_enabled, "alarm": self.alarm or "none",
+                  "drive_state": drives.state, "servo_enabled": drives.enabled,
+                  "alarm": drives.cause or "none", "paused": self.paused,
                   "finished": self.protocol.finished, "loop_wall_s": self.loop_wall_s,
                   **dict(self.protocol.counts)}
-        status = messages.status("platform_sim: drives", HARDWARE_ID, level, text, values)
+        status = messages.status("platform_sim: drives", contract.PLANT_HARDWARE_ID, level,
+                                 text, values)
         self.diag_pub.publish(messages.diagnostics_message(self.protocol.stamp_ns, [status]))
 
 

@@ -3,15 +3,18 @@
 Each command answers one state message and carries its stamp: no ``now()`` and no timer in the
 loop, so the loop runs at whatever speed the plant steps it and is deterministic. A repeated
 state (the plant re-sends step 0 at start-up) gets the same command again without running the law
-twice. Gain changes are validated and take effect between two control periods. Malformed states
-are rejected and counted; a state that stops coming raises a STALE/ERROR diagnostic; the node
-never publishes a non-finite force.
+twice. A parameter set is a transaction: the whole new set is checked (ranges, consistency, the
+law's stability unless allow_unstable_design) and applied from the next period, or refused with
+the parameter's name and why; the node never exits over a set. The servo alarms are
+servo_controller.laws.alarms's. Malformed states are rejected and counted; a state that stops
+coming raises an ERROR diagnostic that names what the plant's own /diagnostics say (an
+e-stop, an alarm, a pause); the node never publishes a non-finite force.
 """
 import time
 from collections import Counter
 
-import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -23,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 from platform_sim import contract, messages
 from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS, PER_STEP_QOS
 from platform_sim.ros_parameters import ParameterSet
+from servo_controller.laws.alarms import ServoAlarms
 from servo_controller.messages import trajectory_from_cdr
 from servo_controller.registry import CONTROLLERS, NODE_PARAMETERS, ControllerSpec
 
@@ -50,21 +54,20 @@ class ControllerNode(Node):
             description="servo alarm (FANUC excess error): travel error beyond this stops the "
                         "motion (zero force) until ~/reset_alarm; 0 = off [m]",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
-        self._following_error_limit_m = self.get_parameter("following_error_limit_m").value
         self._stale_state_timeout_s = self.get_parameter("stale_state_timeout_s").value
+        self.servo_alarms = ServoAlarms(self.get_parameter("following_error_limit_m").value)
         self.params = ParameterSet(self, spec.params_cls)
         self.law = spec.build(self.params.value, self.get_parameter("period_s").value)
-        self._pending_params = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.trajectory = None
         self.counts: Counter = Counter()
         self.last_reason = ""
+        self.plant_drives = ""  # the plant's drive state, from its /diagnostics
         self._last_stamp_ns = -1
         self._last_command: bytes | None = None
         self._last_state_wall = None
         self._stale = False
         self._last_stale_check = time.monotonic()
-        self.alarm = ""  # latched: zero force until reset
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -76,6 +79,8 @@ class ControllerNode(Node):
                                  raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
         self.create_subscription(JointTrajectory, contract.TRAJECTORY_TOPIC,
                                  self._on_trajectory, latched, raw=True)
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS_TOPIC,
+                                 self._on_diagnostics, 10)
         self.create_service(Trigger, "~/reset_alarm", self._on_reset_alarm)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self._check_stale, clock=wall)
@@ -83,16 +88,25 @@ class ControllerNode(Node):
         for warning in getattr(self.law, "warnings", ()):
             self.get_logger().warning(warning)
 
-    def _on_set_parameters(self, params: list[Parameter]):
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Check the whole set; apply it between two periods, or refuse it changing nothing."""
         result, value = self.params.validate_change(params)
-        if result.successful:
-            if value is not None:
-                self._pending_params = value  # applied before the next control period
-            for p in params:  # read here, not per step: get_parameter is costly in the loop
-                if p.name == "following_error_limit_m":
-                    self._following_error_limit_m = p.value
-                elif p.name == "stale_state_timeout_s":
-                    self._stale_state_timeout_s = p.value
+        if not result.successful:
+            return result
+        node = {p.name: p.value for p in params}
+        if value is not None:  # rclpy has checked types, ranges and read-only already
+            warnings = len(getattr(self.law, "warnings", ()))
+            try:
+                self.law.set_parameters(value)  # ValueError, old parameters kept, if unfit
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            for warning in getattr(self.law, "warnings", ())[warnings:]:
+                self.get_logger().warning(warning)
+        if "following_error_limit_m" in node:
+            self.servo_alarms.configure(node["following_error_limit_m"])
+        if "stale_state_timeout_s" in node:
+            self._stale_state_timeout_s = node["stale_state_timeout_s"]
+        self.get_logger().info(f"set {', '.join(f'{k}={v}' for k, v in node.items())}")
         return result
 
     def _on_trajectory(self, cdr: bytes) -> None:
@@ -133,40 +147,30 @@ class ControllerNode(Node):
         if self.trajectory is None:
             self.counts["states_before_trajectory"] += 1
             return
-        if self._pending_params is not None:
-            self.law.set_parameters(self._pending_params)
-            self._pending_params = None
         reference = self.trajectory.sample(stamp_ns)
+        latched = self.servo_alarms.alarm
         try:
-            forces = self.law.compute(measurement, reference)
-            self._check_alarms(measurement, reference)
-            command = messages.encode_command(stamp_ns, np.zeros(2) if self.alarm else forces)
+            forces = self.servo_alarms.command(self.law, measurement, reference)
+            command = messages.encode_command(stamp_ns, forces)
         except ValueError as exc:
             self._reject("non_finite_output", str(exc))
             return
+        if self.servo_alarms.alarm and not latched:
+            self.get_logger().error(f"servo alarm, motion stopped: {self.servo_alarms.alarm}")
+            self._publish_diagnostics()
         self.command_pub.publish(command)
         self._last_stamp_ns, self._last_command = stamp_ns, command
         self.counts["commands"] += 1
 
-    def _check_alarms(self, measurement, reference) -> None:
-        if self.alarm:
-            return
-        limit = self._following_error_limit_m
-        error = float(reference.position[0] - measurement.position[contract.Y])
-        law_alarms = sorted(getattr(self.law, "alarms", ()))
-        if limit and abs(error) > limit:
-            self.alarm = (f"excess following error: {error * 1e3:.3f} mm beyond "
-                          f"{limit * 1e3:g} mm at t = {measurement.time_ns / 1e9:.3f} s")
-        elif law_alarms:
-            self.alarm = f"{', '.join(law_alarms)} at t = {measurement.time_ns / 1e9:.3f} s"
-        if self.alarm:
-            self.get_logger().error(f"servo alarm, motion stopped: {self.alarm}")
-            self._publish_diagnostics()
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.hardware_id == contract.PLANT_HARDWARE_ID:
+                values = {kv.key: kv.value for kv in status.values}
+                on = values.get("drive_state") == "servo on" and values.get("paused") != "True"
+                self.plant_drives = "" if on else status.message
 
     def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
-        cleared, self.alarm = self.alarm, ""
-        response.success = True
-        response.message = f"cleared: {cleared}" if cleared else "no alarm"
+        response.success, response.message = True, self.servo_alarms.reset()
         self._publish_diagnostics()
         return response
 
@@ -182,16 +186,23 @@ class ControllerNode(Node):
             return
         if not self._stale and now - self._last_state_wall > timeout:
             self._stale = True
-            self.get_logger().error(f"stale state: none for {timeout:g} s; publishing nothing")
+            self.get_logger().error(f"stale state: none for {timeout:g} s ({self._plant_said()})"
+                                    "; publishing nothing")
             self._publish_diagnostics()
+
+    def _plant_said(self) -> str:
+        return (f"the plant reports: {self.plant_drives}" if self.plant_drives
+                else "the plant stopped publishing")
 
     def _publish_diagnostics(self) -> None:
         if self._stale:
-            level, text = "ERROR", "stale state: the plant stopped publishing"
-        elif self.alarm:
-            level, text = "ERROR", f"servo alarm: {self.alarm}"
+            level, text = "ERROR", f"stale state: {self._plant_said()}"
+        elif self.servo_alarms.alarm:
+            level, text = "ERROR", f"servo alarm: {self.servo_alarms.alarm}"
         elif self.trajectory is None:
             level, text = "WARN", "waiting for the reference trajectory"
+        elif self.plant_drives:
+            level, text = "WARN", f"drives not on: the plant reports {self.plant_drives}"
         elif self.last_reason:
             level, text = "WARN", f"rejected input; last: {self.last_reason}"
         else:

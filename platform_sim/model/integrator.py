@@ -372,14 +372,16 @@ class PiecewiseExactIntegrator:
         """``X = [x, F]`` (a view: writing to it changes the integrator's state)."""
         return self.work[:self.n_states]
 
-    def reset(self, state: np.ndarray) -> None:
-        """Set X; contacts at rest start stuck (static friction holds them)."""
+    def reset(self, state: np.ndarray, stuck: list[bool] | None = None) -> None:
+        """Set X; contacts at rest start stuck (static friction holds them), unless ``stuck``
+        says which are (to carry an integrator's state over to a rebuilt one)."""
         n = self.n_states
         self.work[:] = 0.0
         self.work[-1] = 1.0
         self.work[:n] = state
         self._observed = self._observation(self._a, self._inputs) @ self.work
-        self._set_stuck([s == 0.0 for s in self._observed[:self.n_sliding].tolist()])
+        self._set_stuck(list(stuck) if stuck is not None else
+                        [s == 0.0 for s in self._observed[:self.n_sliding].tolist()])
 
     def advance(self, command_previous: np.ndarray, command_new: np.ndarray,
                 disturbance_per_substep: np.ndarray | None) -> None:
