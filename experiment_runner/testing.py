@@ -23,7 +23,10 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -128,6 +131,17 @@ class GraphHarness:
         self.wait_for(future.done, timeout_s, f"a reply from {service}")
         return future.result()
 
+    def set_parameters(self, node: str, values: dict[str, Any],
+                       atomically: bool = False) -> list[SetParametersResult]:
+        """Set parameters of ``node`` ("/platform_sim") through its parameter service, as
+        ``ros2 param set`` does: one result per parameter, or one for an atomic set."""
+        parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        if atomically:
+            return [self.call(f"{node}/set_parameters_atomically", SetParametersAtomically,
+                              SetParametersAtomically.Request(parameters=parameters)).result]
+        return self.call(f"{node}/set_parameters", SetParameters,
+                         SetParameters.Request(parameters=parameters)).results
+
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Wait on a condition with a deadline (never a bare sleep); fail naming it."""
         deadline = time.monotonic() + timeout_s
@@ -145,6 +159,18 @@ class GraphHarness:
         self.context.try_shutdown()
         self._spinner.join(5)
         self.lease.release()
+
+
+def latest_status(diagnostics: list, node: str) -> dict[str, Any]:
+    """The last /diagnostics status of ``node`` (a name prefix) received: its values by key,
+    with ``_message`` and ``_level`` (an int) beside them; {} if none came yet."""
+    for d in reversed(diagnostics):
+        for s in d.status:
+            if s.name.startswith(node):
+                level = s.level[0] if isinstance(s.level, bytes) else s.level  # a byte field
+                return {kv.key: kv.value for kv in s.values} | {"_message": s.message,
+                                                                  "_level": level}
+    return {}
 
 
 def pids_mentioning(text: str) -> list[int]:

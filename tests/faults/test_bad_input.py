@@ -7,21 +7,12 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
+from experiment_runner.testing import latest_status
 from experiment_runner.trajectories import TrajectorySpec, sample
 from platform_sim import contract, messages
 from platform_sim.contract import PlatformMeasurement
 
 pytestmark = pytest.mark.graph
-
-
-def latest_values(diagnostics: list, node: str) -> dict[str, str]:
-    for d in reversed(diagnostics):
-        for s in d.status:
-            if s.name.startswith(node):
-                level = s.level[0] if isinstance(s.level, bytes) else s.level  # a byte field
-                return {kv.key: kv.value for kv in s.values} | {"_message": s.message,
-                                                                  "_level": level}
-    return {}
 
 
 def joint_state(stamp_ns: int, names, effort=(), position=(), velocity=()) -> JointState:
@@ -49,8 +40,8 @@ def test_plant_rejects_bad_commands_and_integrates_only_good_ones(ros_graph):
            joint_state(5_000_000, motors, [1.0, 2.0])]  # a future step
     for msg in bad:
         commands.publish(msg)
-    ros_graph.wait_for(lambda: latest_values(diagnostics, "platform_sim").get(
-        "malformed_command") == "4" and latest_values(diagnostics, "platform_sim").get(
+    ros_graph.wait_for(lambda: latest_status(diagnostics, "platform_sim").get(
+        "malformed_command") == "4" and latest_status(diagnostics, "platform_sim").get(
         "future_stamp") == "1", 30, "the plant to count the bad commands")
     assert {messages.decode_state(s).time_ns for s in states} == {0}  # nothing integrated
     good = messages.encode_command(0, np.array([1.0, 1.0]))
@@ -60,9 +51,9 @@ def test_plant_rejects_bad_commands_and_integrates_only_good_ones(ros_graph):
                                    for s in states), 30, "step 1")
     # Both ends keep 1000 samples (contract.PER_STEP_HISTORY_DEPTH): the whole burst arrives,
     # is applied once, and the other 19 are counted as repeats.
-    ros_graph.wait_for(lambda: latest_values(diagnostics, "platform_sim").get(
+    ros_graph.wait_for(lambda: latest_status(diagnostics, "platform_sim").get(
         "duplicate_stamp") == "19", 30, "the repeats to be counted")
-    values = latest_values(diagnostics, "platform_sim")
+    values = latest_status(diagnostics, "platform_sim")
     assert values["applied_commands"] == "1" and values["step"] == "1"
     assert values["_level"] == 1  # WARN: rejected input, still running
 
@@ -74,7 +65,7 @@ def test_controller_rejects_bad_states_and_publishes_nothing_for_them(ros_graph)
     ros_graph.publish_trajectory(sample(TrajectorySpec(profile="hold", duration_s=1), 1e-3))
     ros_graph.start_controller("pdf")
     ros_graph.wait_for(lambda: states.get_subscription_count() >= 1
-                       and "reference" not in latest_values(diagnostics, "pdf").get(
+                       and "reference" not in latest_status(diagnostics, "pdf").get(
                            "_message", "waiting for the reference"), 30, "the controller")
     n = len(contract.STATE_JOINTS)
     good = [0.0] * n
@@ -82,39 +73,68 @@ def test_controller_rejects_bad_states_and_publishes_nothing_for_them(ros_graph)
                 joint_state(0, contract.STATE_JOINTS[:-1], good[:-1], good[:-1], good[:-1]),
                 joint_state(0, ["a"] * n, good, good, good)]:
         states.publish(msg)
-    ros_graph.wait_for(lambda: latest_values(diagnostics, "pdf").get("malformed_state") == "3",
+    ros_graph.wait_for(lambda: latest_status(diagnostics, "pdf").get("malformed_state") == "3",
                        30, "three rejected states")
     m = PlatformMeasurement(5_000_000, np.zeros(n), np.zeros(n), np.zeros(2))
     states.publish(messages.encode_state(m))
     ros_graph.wait_for(lambda: len(commands) == 1, 30, "the answer to a good state")
     states.publish(messages.encode_state(PlatformMeasurement(3_000_000, np.zeros(n),
                                                              np.zeros(n), np.zeros(2))))
-    ros_graph.wait_for(lambda: latest_values(diagnostics, "pdf").get("out_of_order_state")
+    ros_graph.wait_for(lambda: latest_status(diagnostics, "pdf").get("out_of_order_state")
                        == "1", 30, "the out-of-order state to be counted")
     assert [messages.decode_command(c)[0] for c in commands] == [5_000_000]
 
 
+def rejections(values: dict) -> dict:
+    return {k: v for k, v in values.items() if k.endswith("_stamp") or k.endswith("_command")}
+
+
 def test_drive_states_servo_off_emergency_stop_and_reset(ros_graph):
+    """Like a drive: an e-stop disables the drives while time and states go on, the
+    controller names it, servo on is refused until reset, and reset rejects nothing."""
     diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
     states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
+    ros_graph.publish_trajectory(sample(TrajectorySpec(profile="hold", duration_s=1), 1e-3))
     ros_graph.start_plant(fidelity="analytical")
-    ros_graph.act_as_controller(lambda m: np.array([2.0, 2.0]))
+    ros_graph.start_controller("pdf")
     ros_graph.wait_for(lambda: len(states) > 50, 30, "the loop to run")
+
+    def plant() -> dict:
+        return latest_status(diagnostics, "platform_sim")
+
+    def stamps_after(count: int, more: int) -> None:
+        ros_graph.wait_for(lambda: len(states) > count + more, 30, f"{more} more states")
+
+    # Start-up may count a repeat (the answer to a re-sent step 0): none from here on.
+    rejected_before = rejections(plant())
     assert ros_graph.call("/platform/servo_on", SetBool, SetBool.Request(data=False)).success
-    seen = len(states)
-    ros_graph.wait_for(lambda: len(states) > seen + 50, 30, "steps with the servo off")
+    stamps_after(len(states), 50)
     assert np.allclose(messages.decode_state(states[-1]).applied_force_n, 0.0, atol=1e-9)
-    ros_graph.call("/platform/servo_on", SetBool, SetBool.Request(data=True))
+    assert ros_graph.call("/platform/servo_on", SetBool, SetBool.Request(data=True)).success
     reply = ros_graph.call("/platform/emergency_stop", Trigger, Trigger.Request())
-    assert reply.success
-    ros_graph.wait_for(lambda: latest_values(diagnostics, "platform_sim").get("_message")
-                       == "emergency stop", 30, "the emergency stop on /diagnostics")
-    assert latest_values(diagnostics, "platform_sim")["_level"] == 2
+    assert reply.success and reply.message == "emergency stop: drives disabled"
+    ros_graph.wait_for(lambda: plant().get("_message") == "emergency stop", 30,
+                       "the emergency stop on /diagnostics")
+    assert plant()["_level"] == 2 and plant()["drive_state"] == "emergency stop"
     stopped = len(states)
+    stamps_after(stopped, 200)  # simulated time goes on during the stop
+    times = [messages.decode_state(s).time_ns for s in states[stopped:]]
+    assert times == sorted(times) and len(set(times)) == len(times)
+    ros_graph.wait_for(lambda: "emergency stop" in latest_status(diagnostics, "pdf").get(
+        "_message", ""), 30, "the controller to name the drive state")
+    controller = latest_status(diagnostics, "pdf")
+    assert "stale" not in controller["_message"] and controller["_level"] == 1
+    refused = ros_graph.call("/platform/servo_on", SetBool, SetBool.Request(data=True))
+    assert not refused.success and "emergency stop" in refused.message
+    assert "reset" in refused.message
     reply = ros_graph.call("/platform/reset_alarm", Trigger, Trigger.Request())
-    assert reply.message == "cleared: emergency stop"
-    ros_graph.wait_for(lambda: len(states) > stopped + 50, 30, "the loop to run again")
-    assert latest_values(diagnostics, "platform_sim")["alarm"] == "none"
+    assert reply.success and reply.message == "cleared: emergency stop"
+    stamps_after(len(states), 200)
+    ros_graph.wait_for(lambda: plant().get("drive_state") == "servo on", 30, "servo on again")
+    assert plant()["alarm"] == "none" and plant()["_level"] in (0, 1)
+    assert rejections(plant()) == rejected_before  # the stop and the reset rejected nothing
+    ros_graph.wait_for(lambda: latest_status(diagnostics, "pdf").get("_message") == "running",
+                       30, "the controller's diagnostic to clear")
 
 
 def test_free_running_plant_keeps_time_and_trips_its_watchdog(ros_graph):
@@ -129,5 +149,5 @@ def test_free_running_plant_keeps_time_and_trips_its_watchdog(ros_graph):
     assert stamps == sorted(stamps) and len(set(stamps)) == 50
     now = messages.decode_state(states[-1]).time_ns
     commands.publish(messages.encode_command(now, np.array([1.0, 1.0])))  # one, then silence
-    ros_graph.wait_for(lambda: "no fresh command" in latest_values(
+    ros_graph.wait_for(lambda: "no fresh command" in latest_status(
         diagnostics, "platform_sim").get("_message", ""), 30, "the free-running watchdog")
