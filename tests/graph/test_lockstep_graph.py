@@ -10,14 +10,19 @@ import warnings
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
 
 from experiment_runner.bag.reader import bag_files, iter_messages, load_run
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.inprocess import run_in_process
-from platform_sim import contract
+from experiment_runner.testing import latest_status
+from platform_sim import contract, messages
+from platform_sim.loop_entities import PER_STEP_QOS
 
 pytestmark = pytest.mark.graph
 
@@ -104,6 +109,83 @@ def test_graph_run_equals_the_in_process_run_exactly(recorded):
     alone = run_in_process(experiment)
     for name in ("state_time_ns", "position", "velocity", "applied_force_n", "command_force_n"):
         assert np.array_equal(getattr(graph, name), getattr(alone, name)), name
+
+
+# A slide with more friction (so that a stop brakes it within the travel), drives too weak to
+# catch up after a stop (the saturation alarm fires), and a 5 mm following-error limit.
+ALARMING = Experiment.from_dict({
+    "name": "alarming", "controller": "smc",
+    "plant": {"fidelity": "analytical", "platform": {"mu_s": 0.2},
+              "drive": {"force_limit_n": 30.0}, "loop": {"saturation_alarm_s": 0.005}},
+    "controller_parameters": {"following_error_limit_m": 0.005},
+    "trajectory": {"profile": "cyclic", "amplitude_m": 0.03, "cycle_period_s": 0.4,
+                   "cycles": 1, "dwell_s": 0.05, "settle_s": 0.3}})
+# Step -> service calls before that step's command. Each of them but the refused servo on at
+# 112 (the e-stop is latched) changes the run if it comes one step later. Saturation alarms
+# follow the servo on at 90 and the resets at 118 and 440, and the following-error alarm the
+# second of them; the controller's reset at 440 comes as the returning reference passes the
+# stopped platform, and after the last reset the loop holds again.
+DRIVE_EVENTS = {80: ["servo_off"], 90: ["servo_on"], 105: ["reset_alarm"],
+                108: ["emergency_stop"], 112: ["servo_on"], 118: ["reset_alarm"],
+                440: ["reset_alarm", "controller_reset_alarm"], 560: ["reset_alarm"]}
+
+
+def drive_event_services(controller_node: str) -> dict:
+    return {"servo_on": ("/platform/servo_on", SetBool, SetBool.Request(data=True)),
+            "servo_off": ("/platform/servo_on", SetBool, SetBool.Request(data=False)),
+            "emergency_stop": ("/platform/emergency_stop", Trigger, Trigger.Request()),
+            "reset_alarm": ("/platform/reset_alarm", Trigger, Trigger.Request()),
+            "controller_reset_alarm": (f"/{controller_node}/reset_alarm", Trigger,
+                                       Trigger.Request())}
+
+
+def first_by_stamp(cdrs, decode) -> dict:
+    out = {}
+    for cdr in cdrs:
+        stamp, value = decode(cdr)
+        out.setdefault(stamp, value)
+    return out
+
+
+def test_graph_run_with_alarms_an_e_stop_and_resets_equals_the_in_process_run(ros_graph):
+    """The services are called while the plant holds the event's step back
+    (loop.pause_at_step): in lockstep they act from exactly that step's command on."""
+    experiment, steps = ALARMING, ALARMING.steps
+    alone = run_in_process(experiment, drive_events=DRIVE_EVENTS)
+    fired = " | ".join(d.message for d in alone.diagnostics)
+    for alarm in ("force saturation", "excess following error", "emergency stop"):
+        assert alarm in fired
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, PER_STEP_QOS, raw=True)
+    commands = ros_graph.subscribe(contract.COMMAND_TOPIC, JointState, PER_STEP_QOS, raw=True)
+    pauses = sorted(DRIVE_EVENTS)
+    ros_graph.publish_trajectory(experiment.reference())
+    ros_graph.start_controller(experiment.controller, **experiment.controller_ros_parameters())
+    ros_graph.start_plant(**{**experiment.plant_parameters(), "loop.max_steps": steps,
+                             "loop.pause_at_step": pauses[0]})
+    services = drive_event_services(experiment.spec.node_name)
+    replies = []
+    for step, release in zip(pauses, [*pauses[1:], 0], strict=True):
+        ros_graph.wait_for(lambda s=step: latest_status(diagnostics, "platform_sim").get(
+            "paused") == "True" and latest_status(diagnostics, "platform_sim")["step"] == str(s),
+            60, f"the plant to pause at step {step}")
+        for name in DRIVE_EVENTS[step]:
+            replies.append((step, name, ros_graph.call(*services[name]).success))
+        result = ros_graph.set_parameters("/platform_sim", {"loop.pause_at_step": release})
+        assert result[0].successful, result[0].reason
+    assert [r for r in replies if not r[2]] == [(112, "servo_on", False)]
+    ros_graph.wait_for(lambda: latest_status(diagnostics, "platform_sim").get("finished")
+                       == "True", 120, "the last step")
+    graph_states = first_by_stamp(states, lambda c: (messages.decode_state(c).time_ns,
+                                                     messages.decode_state(c)))
+    graph_commands = first_by_stamp(commands, messages.decode_command)
+    assert sorted(graph_states) == sorted(graph_commands) == alone.state_time_ns.tolist()
+    stamps = alone.state_time_ns.tolist()
+    for name, rows in (("position", [graph_states[t].position for t in stamps]),
+                       ("velocity", [graph_states[t].velocity for t in stamps]),
+                       ("applied_force_n", [graph_states[t].applied_force_n for t in stamps]),
+                       ("command_force_n", [graph_commands[t] for t in stamps])):
+        assert np.array_equal(np.array(rows), getattr(alone, name)), name
 
 
 def test_the_bag_opens_in_rosbags_without_warnings(recorded):

@@ -1,0 +1,117 @@
+"""Parameter sets through the nodes' real parameter services (as ``ros2 param set`` makes them):
+a valid set shows in the next states or commands, an invalid one is refused with its parameter
+and reason and changes nothing, a read-only one says so, and the node keeps running."""
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.srv import DescribeParameters, GetParameters
+from sensor_msgs.msg import JointState
+
+from experiment_runner.testing import latest_status
+from experiment_runner.trajectories import TrajectorySpec, sample
+from platform_sim import contract, messages
+from platform_sim.contract import PlatformMeasurement
+from platform_sim.loop_entities import PER_STEP_QOS
+from servo_controller.registry import CONTROLLERS
+
+pytestmark = pytest.mark.graph
+
+
+def refused(results, *words: str) -> bool:
+    return all(not r.successful for r in results) and all(
+        w in " ".join(r.reason for r in results) for w in words)
+
+
+def describe(ros_graph, node: str, *names: str):
+    return ros_graph.call(f"{node}/describe_parameters", DescribeParameters,
+                          DescribeParameters.Request(names=list(names))).descriptors
+
+
+def get(ros_graph, node: str, name: str):
+    return ros_graph.call(f"{node}/get_parameters", GetParameters,
+                          GetParameters.Request(names=[name])).values[0].double_value
+
+
+def test_plant_parameter_sets_apply_from_the_next_step_or_are_refused(ros_graph):
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, PER_STEP_QOS, raw=True)
+    ros_graph.start_plant(fidelity="analytical")
+    # +-50 N alternating each period: the platform only trembles, the drives stay busy.
+    ros_graph.act_as_controller(lambda m: np.full(2, 50.0 if m.time_ns // 1_000_000 % 2 else
+                                                  -50.0))
+    ros_graph.wait_for(lambda: len(states) > 50, 30, "the loop to run")
+
+    def peak_force_after(count: int) -> float:
+        ros_graph.wait_for(lambda: len(states) > count + 50, 30, "50 more states")
+        return max(abs(messages.decode_state(s).applied_force_n).max()
+                   for s in states[count + 2:count + 50])
+
+    assert peak_force_after(len(states)) > 40.0
+    ok = ros_graph.set_parameters("/platform_sim", {"drive.force_limit_n": 10.0})
+    assert ok[0].successful, ok[0].reason
+    # Clamped to 10 N: the current loop (tau = 0.16 ms) swings from -10 to 10 - 20 e^(-T/tau).
+    assert 9.9 < peak_force_after(len(states)) <= 10.0
+    assert get(ros_graph, "/platform_sim", "drive.force_limit_n") == 10.0
+
+    # Refused, each naming the parameter and why; nothing changes.
+    assert refused(ros_graph.set_parameters("/platform_sim", {"drive.computation_delay_s": 0.005}),
+                   "computation_delay_s", "longer than the period")
+    assert refused(ros_graph.set_parameters("/platform_sim", {"drive.force_limit_n": -1.0}),
+                   "force_limit_n")
+    assert refused(ros_graph.set_parameters("/platform_sim", {"fidelity": "high_fidelity"}),
+                   "fidelity", "read-only")
+    assert refused(ros_graph.set_parameters("/platform_sim", {"loop.period_s": 0.002}),
+                   "period_s", "read-only")
+    # Atomically: one bad member refuses the whole set.
+    assert refused(ros_graph.set_parameters(
+        "/platform_sim", {"drive.force_limit_n": 20.0, "drive.computation_delay_s": 0.005},
+        atomically=True), "computation_delay_s")
+    assert get(ros_graph, "/platform_sim", "drive.force_limit_n") == 10.0
+    assert 9.9 < peak_force_after(len(states)) <= 10.0  # alive, and unchanged
+    fidelity, limit = describe(ros_graph, "/platform_sim", "fidelity", "drive.force_limit_n")
+    assert fidelity.read_only and not limit.read_only
+
+
+INVALID_DESIGNS = {"smc": ("sliding_pole_travel", 5.0, "SMC design fails its checks"),
+                   "pdf": ("pk2v", 500.0, "PDF linear closed loop is unstable")}
+
+
+@pytest.mark.parametrize("controller", sorted(INVALID_DESIGNS))
+def test_controller_gain_sets_are_transactions(ros_graph, controller):
+    node = f"/{CONTROLLERS[controller].node_name}"
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    commands = ros_graph.subscribe(contract.COMMAND_TOPIC, JointState, raw=True)
+    states = ros_graph.publisher(contract.STATE_TOPIC, JointState)
+    ros_graph.publish_trajectory(sample(TrajectorySpec(profile="hold", duration_s=10), 1e-3))
+    ros_graph.start_controller(controller)
+    n = len(contract.STATE_JOINTS)
+    position = np.zeros(n)
+    position[contract.Y] = 0.001  # 1 mm off the held reference
+    velocity = np.zeros(n)
+    velocity[contract.Y] = 0.05
+    step = [0]
+
+    def answer() -> np.ndarray:
+        """Send the next state; the controller's answer to it."""
+        step[0] += 1
+        stamp_ns = step[0] * 1_000_000
+        m = PlatformMeasurement(stamp_ns, position, velocity, np.zeros(2))
+        states.publish(messages.encode_state(m))
+        ros_graph.wait_for(lambda: any(messages.decode_command(c)[0] == stamp_ns
+                                       for c in commands), 30, f"the answer to step {step[0]}")
+        return next(f for t, f in map(messages.decode_command, commands) if t == stamp_ns)
+
+    ros_graph.wait_for(lambda: latest_status(diagnostics, node[1:]).get("_message") == "running",
+                       30, "the controller to have its reference")
+    assert abs(answer()).max() > 2.0
+    ok = ros_graph.set_parameters(node, {"force_limit_n": 1.0})
+    assert ok[0].successful, ok[0].reason
+    assert abs(answer()).max() == pytest.approx(1.0)  # the next command shows it
+    name, value, reason = INVALID_DESIGNS[controller]
+    assert refused(ros_graph.set_parameters(node, {name: value}), reason,
+                   "allow_unstable_design")
+    assert refused(ros_graph.set_parameters(node, {"period_s": 0.002}), "read-only")
+    assert refused(ros_graph.set_parameters(node, {"following_error_limit_m": -1.0}),
+                   "following_error_limit_m")
+    assert abs(answer()).max() == pytest.approx(1.0)  # alive, and nothing changed
+    (period,) = describe(ros_graph, node, "period_s")
+    assert period.read_only
