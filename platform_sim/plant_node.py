@@ -57,6 +57,7 @@ class PlantNode(Node):
         self._waiting_since = time.monotonic()
         self._loop_started = self.loop_wall_s = 0.0  # wall time of steps 1..last (the steady loop)
         self._announced_pause = -1  # the step whose pause /diagnostics has reported
+        self._unanswered_resends = 0  # copies of step 0 re-sent by the handshake
 
         self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, PER_STEP_QOS,
                                                event_callbacks=NO_PUBLISHER_EVENTS)
@@ -155,6 +156,11 @@ class PlantNode(Node):
             self._hold_command(cdr, stamp_ns, forces)
             return
         kind = self.protocol.classify_command(stamp_ns)
+        if kind == "duplicate_stamp" and stamp_ns == 0 and self._unanswered_resends:
+            # The controller answers every copy of step 0 it gets: expected, not a rejection.
+            self._unanswered_resends -= 1
+            self.protocol.counts["answers_to_resent_states"] += 1
+            return
         if kind != "current":
             self._reject(kind, f"stamp {stamp_ns} ns while at step {self.protocol.step}")
             return
@@ -232,6 +238,7 @@ class PlantNode(Node):
                 clock_msg, state_msg = self._step0_msgs
                 self.clock_pub.publish(clock_msg)
                 self.state_pub.publish(state_msg)
+                self._unanswered_resends += 1
             return
         if (self.protocol.awaiting_command and not self.drives.latched
                 and now - self._waiting_since > self.config.loop.command_timeout_s):

@@ -98,8 +98,11 @@ class ControllerNode(Node):
             warnings = len(getattr(self.law, "warnings", ()))
             try:
                 self.law.set_parameters(value)  # ValueError, old parameters kept, if unfit
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
+            except ValueError as exc:  # name the set's parameters unless the reason does
+                reason = str(exc)
+                if not any(reason.startswith(name) for name in node):
+                    reason = f"{', '.join(node)}: {reason}"
+                return SetParametersResult(successful=False, reason=reason)
             for warning in getattr(self.law, "warnings", ())[warnings:]:
                 self.get_logger().warning(warning)
         if "following_error_limit_m" in node:

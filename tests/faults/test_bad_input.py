@@ -44,17 +44,21 @@ def test_plant_rejects_bad_commands_and_integrates_only_good_ones(ros_graph):
         "malformed_command") == "4" and latest_status(diagnostics, "platform_sim").get(
         "future_stamp") == "1", 30, "the plant to count the bad commands")
     assert {messages.decode_state(s).time_ns for s in states} == {0}  # nothing integrated
-    good = messages.encode_command(0, np.array([1.0, 1.0]))
-    for _ in range(20):  # a burst of the same command: applied once
-        commands.publish(good)
+    commands.publish(messages.encode_command(0, np.array([1.0, 1.0])))
     ros_graph.wait_for(lambda: any(messages.decode_state(s).time_ns == 1_000_000
                                    for s in states), 30, "step 1")
+    # Step 1, not step 0: answers to the re-sent copies of step 0 are expected, not rejected.
+    good = messages.encode_command(1_000_000, np.array([1.0, 1.0]))
+    for _ in range(20):  # a burst of the same command: applied once
+        commands.publish(good)
+    ros_graph.wait_for(lambda: any(messages.decode_state(s).time_ns == 2_000_000
+                                   for s in states), 30, "step 2")
     # Both ends keep 1000 samples (contract.PER_STEP_HISTORY_DEPTH): the whole burst arrives,
     # is applied once, and the other 19 are counted as repeats.
     ros_graph.wait_for(lambda: latest_status(diagnostics, "platform_sim").get(
         "duplicate_stamp") == "19", 30, "the repeats to be counted")
     values = latest_status(diagnostics, "platform_sim")
-    assert values["applied_commands"] == "1" and values["step"] == "1"
+    assert values["applied_commands"] == "2" and values["step"] == "2"
     assert values["_level"] == 1  # WARN: rejected input, still running
 
 
@@ -105,8 +109,6 @@ def test_drive_states_servo_off_emergency_stop_and_reset(ros_graph):
     def stamps_after(count: int, more: int) -> None:
         ros_graph.wait_for(lambda: len(states) > count + more, 30, f"{more} more states")
 
-    # Start-up may count a repeat (the answer to a re-sent step 0): none from here on.
-    rejected_before = rejections(plant())
     assert ros_graph.call("/platform/servo_on", SetBool, SetBool.Request(data=False)).success
     stamps_after(len(states), 50)
     assert np.allclose(messages.decode_state(states[-1]).applied_force_n, 0.0, atol=1e-9)
@@ -131,8 +133,9 @@ def test_drive_states_servo_off_emergency_stop_and_reset(ros_graph):
     assert reply.success and reply.message == "cleared: emergency stop"
     stamps_after(len(states), 200)
     ros_graph.wait_for(lambda: plant().get("drive_state") == "servo on", 30, "servo on again")
-    assert plant()["alarm"] == "none" and plant()["_level"] in (0, 1)
-    assert rejections(plant()) == rejected_before  # the stop and the reset rejected nothing
+    assert plant()["alarm"] == "none" and plant()["_level"] == 0
+    assert plant()["_message"] == "servo on"
+    assert rejections(plant()) == {}  # neither the start, the stop nor the reset rejected any
     ros_graph.wait_for(lambda: latest_status(diagnostics, "pdf").get("_message") == "running",
                        30, "the controller's diagnostic to clear")
 

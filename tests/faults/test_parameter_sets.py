@@ -107,7 +107,7 @@ def test_controller_gain_sets_are_transactions(ros_graph, controller):
     assert ok[0].successful, ok[0].reason
     assert abs(answer()).max() == pytest.approx(1.0)  # the next command shows it
     name, value, reason = INVALID_DESIGNS[controller]
-    assert refused(ros_graph.set_parameters(node, {name: value}), reason,
+    assert refused(ros_graph.set_parameters(node, {name: value}), f"{name}: {reason}",
                    "allow_unstable_design")
     assert refused(ros_graph.set_parameters(node, {"period_s": 0.002}), "read-only")
     assert refused(ros_graph.set_parameters(node, {"following_error_limit_m": -1.0}),
