@@ -69,13 +69,12 @@ class EmulatedMachine:
         if disturbances is not None and disturbances.is_zero:
             disturbances = None
         substeps = self._requested_substeps or self.default_substeps(self.period_s, disturbances)
-        self.platform, self.drive = platform, drive
-        self.model = (AnalyticalPlatform(platform) if self.fidelity == "analytical"
-                      else HighFidelityPlatform(platform))
-        self.integrator = PiecewiseExactIntegrator(
-            self.model.linear_plant, self.model.friction_step_factory,
-            drive.current_loop_time_constant_s, self.period_s, substeps,
-            drive.computation_delay_s)
+        model = (AnalyticalPlatform(platform) if self.fidelity == "analytical"
+                 else HighFidelityPlatform(platform))
+        integrator = PiecewiseExactIntegrator(
+            model.linear_plant, model.friction_step_factory, drive.current_loop_time_constant_s,
+            self.period_s, substeps, drive.computation_delay_s)
+        self.platform, self.drive, self.model, self.integrator = platform, drive, model, integrator
         self.substeps = substeps
         self.disturbances = disturbances
         self._substep_middles_s = (np.arange(substeps) + 0.5) * (self.period_s / substeps)

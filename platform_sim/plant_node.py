@@ -116,8 +116,9 @@ class PlantNode(Node):
     @property
     def paused(self) -> bool:
         """Holding the current step's state back (``loop.pause_at_step``)."""
-        pause = self.config.loop.pause_at_step
-        return 0 < pause == self.protocol.step and self.protocol.may_publish()
+        loop = self.config.loop
+        return (loop.lockstep and 0 < loop.pause_at_step == self.protocol.step
+                and self.protocol.may_publish())
 
     def _publish_if_allowed(self) -> None:
         if self.drives.state == FAULT or not self.protocol.may_publish():

@@ -41,12 +41,13 @@ class ServoAlarms:
     def _check(self, law, measurement: PlatformMeasurement, reference: ReferenceSample) -> None:
         limit = self.following_error_limit_m
         error = float(reference.position[0] - measurement.position[contract.Y])
-        at = f"at t = {measurement.time_ns / 1e9:.3f} s"
         if limit and abs(error) > limit:
             self.alarm = (f"excess following error: {error * 1e3:.3f} mm beyond "
-                          f"{limit * 1e3:g} mm {at}")
-        elif law_alarms := sorted(getattr(law, "alarms", ())):
-            self.alarm = f"{', '.join(law_alarms)} {at}"
+                          f"{limit * 1e3:g} mm")
+        elif law_alarms := getattr(law, "alarms", None):
+            self.alarm = ", ".join(sorted(law_alarms))
+        if self.alarm:
+            self.alarm += f" at t = {measurement.time_ns / 1e9:.3f} s"
 
     def reset(self) -> str:
         """Clear the latched alarm; what was cleared, as a service reply says it."""
