@@ -32,7 +32,7 @@ class Drives:
         self.machine = machine
         self.state = SERVO_ON
         self.cause = ""  # why the state is latched
-        self._saturated_steps = [0, 0]  # per motor: consecutive periods at the force limit
+        self._saturated_steps = (0, 0)  # per motor: consecutive periods at the force limit
         self.configure(saturation_alarm_s)
 
     def configure(self, saturation_alarm_s: float) -> None:
@@ -81,7 +81,7 @@ class Drives:
         if not self.latched:
             return True, "no alarm"
         cleared, self.state, self.cause = self.cause, SERVO_ON, ""
-        self._saturated_steps = [0, 0]
+        self._saturated_steps = (0, 0)
         return True, f"cleared: {cleared}"
 
     def advance(self, force_command_n) -> PlatformMeasurement:
@@ -100,13 +100,15 @@ class Drives:
         return measurement
 
     def _watch_saturation(self, measurement: PlatformMeasurement) -> None:
+        """Count the periods each motor ends at its limit (scalars: this runs every period)."""
         limit_n = self.machine.drive.force_limit_n
         at_limit_n = SATURATION_THRESHOLD * limit_n
         f1, f2 = measurement.applied_force_n.tolist()
         n1, n2 = self._saturated_steps
-        self._saturated_steps = counts = [n1 + 1 if abs(f1) >= at_limit_n else 0,
-                                          n2 + 1 if abs(f2) >= at_limit_n else 0]
-        held = max(counts)
-        if held * self.machine.period_s >= self.saturation_alarm_s and not self.latched:
-            self.raise_alarm(f"force saturation: motor {counts.index(held) + 1} at its "
+        n1 = n1 + 1 if abs(f1) >= at_limit_n else 0
+        n2 = n2 + 1 if abs(f2) >= at_limit_n else 0
+        self._saturated_steps = n1, n2
+        held = n1 if n1 >= n2 else n2
+        if held and held * self.machine.period_s >= self.saturation_alarm_s and not self.latched:
+            self.raise_alarm(f"force saturation: motor {1 if n1 >= n2 else 2} at its "
                              f"{limit_n:g} N limit for {held * self.machine.period_s:g} s")

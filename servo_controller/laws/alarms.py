@@ -34,20 +34,24 @@ class ServoAlarms:
         alarm is checked on this period's measurement, so the period it appears in is stopped.
         """
         forces = law.compute(measurement, reference)
-        if not self.alarm:
-            self._check(law, measurement, reference)
-        return forces if not self.alarm else np.zeros(2)
+        if self.alarm:
+            return np.zeros(2)
+        limit = self.following_error_limit_m
+        if (limit and abs(reference.position[0] - measurement.position[contract.Y]) > limit
+                or getattr(law, "alarms", None)):
+            self._latch(law, measurement, reference)
+            return np.zeros(2)
+        return forces
 
-    def _check(self, law, measurement: PlatformMeasurement, reference: ReferenceSample) -> None:
+    def _latch(self, law, measurement: PlatformMeasurement, reference: ReferenceSample) -> None:
         limit = self.following_error_limit_m
         error = float(reference.position[0] - measurement.position[contract.Y])
         if limit and abs(error) > limit:
             self.alarm = (f"excess following error: {error * 1e3:.3f} mm beyond "
                           f"{limit * 1e3:g} mm")
-        elif law_alarms := getattr(law, "alarms", None):
-            self.alarm = ", ".join(sorted(law_alarms))
-        if self.alarm:
-            self.alarm += f" at t = {measurement.time_ns / 1e9:.3f} s"
+        else:
+            self.alarm = ", ".join(sorted(law.alarms))
+        self.alarm += f" at t = {measurement.time_ns / 1e9:.3f} s"
 
     def reset(self) -> str:
         """Clear the latched alarm; what was cleared, as a service reply says it."""
