@@ -98,7 +98,7 @@ class PlantNode(Node):
                     old.platform, old.drive, old.disturbances):
                 self.machine.reconfigure(value.platform, value.drive, value.disturbances)
             self.drives.configure(value.loop.saturation_alarm_s)
-        except ValueError as exc:
+        except (ValueError, ArithmeticError) as exc:  # a set never ends the node
             return SetParametersResult(successful=False, reason=str(exc))
         self.config = value
         self.get_logger().info(f"set {', '.join(f'{p.name}={p.value}' for p in params)}")

@@ -98,7 +98,7 @@ class ControllerNode(Node):
             warnings = len(getattr(self.law, "warnings", ()))
             try:
                 self.law.set_parameters(value)  # ValueError, old parameters kept, if unfit
-            except ValueError as exc:  # name the set's parameters unless the reason does
+            except (ValueError, ArithmeticError) as exc:  # name the parameters, if it does not
                 reason = str(exc)
                 if not any(reason.startswith(name) for name in node):
                     reason = f"{', '.join(node)}: {reason}"
