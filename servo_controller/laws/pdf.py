@@ -288,6 +288,7 @@ class PdfServo:
 
     def __init__(self, params: PdfParameters, platform: PlatformParameters, period_s: float):
         self.platform = platform
+        self._nominal_check = platform is params.design_model  # then a new model moves it
         self.period_s = float(period_s)
         model = params.design_model
         self._feedback = FeedbackEstimator(params.feedback_source, model.d1_m, model.d2_m,
@@ -323,7 +324,8 @@ class PdfServo:
         if abs(params.velocity_loop_period_s - self.period_s) > 1e-9 * self.period_s:
             raise ValueError(f"velocity_loop_period_s: {params.velocity_loop_period_s} s, but the"
                              f" servo runs at {self.period_s} s")
-        loop = linear_closed_loop(params, self.platform)
+        platform = params.design_model if self._nominal_check else self.platform
+        loop = linear_closed_loop(params, platform)
         warning = design_warning(
             loop.is_stable, params.allow_unstable_design,
             "PDF linear closed loop is unstable: poles with Re >= 0: "
@@ -334,6 +336,7 @@ class PdfServo:
                                 self.period_s) if params.notch_frequency_hz > 0.0 else IDENTITY)
         if warning:
             self.warnings.append(warning)
+        self.platform = platform
         model = params.design_model
         self._feedback.configure(params.feedback_source, model.d1_m, model.d2_m)
         self._torque_filter.set_coefficients(*torque)

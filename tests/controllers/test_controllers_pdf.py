@@ -23,6 +23,7 @@ from servo_controller.laws.pdf import (
     linear_closed_loop_poles,
 )
 from servo_controller.reference import ReferenceSample
+from servo_controller.registry import CONTROLLERS
 
 FANUC_PERIOD_S = 125e-6
 HIGH_GAINS = {"pk1v": 13800.0, "pk2v": -1290.0}
@@ -284,3 +285,14 @@ def test_non_finite_inputs_and_results_raise_instead_of_returning_nan():
         servo.compute(measurement(), reference)
     with np.errstate(over="ignore", invalid="ignore"), pytest.raises(ValueError, match="finite"):
         servo.compute(measurement(v=1.7e308), ReferenceSample.at_rest())
+
+
+def test_a_live_design_model_is_the_one_the_nominal_stability_check_uses():
+    params = PdfParameters()
+    servo = CONTROLLERS["pdf"].build(params, 1e-3)  # the nodes' law: checked on its own model
+    heavier = replace(params, design_model=replace(params.design_model, payload_mass_kg=5.0))
+    servo.set_parameters(heavier)
+    assert servo.platform is heavier.design_model
+    mismatch = PdfServo(params, PlatformParameters(payload_mass_kg=1.0), 1e-3)
+    mismatch.set_parameters(heavier)  # checked on a given plant: that plant stays
+    assert mismatch.platform == PlatformParameters(payload_mass_kg=1.0)
