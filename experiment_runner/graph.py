@@ -28,6 +28,7 @@ from rclpy.task import Future
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
+from experiment_runner import foxglove_bridge
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC
 from experiment_runner.bag.writer import BagWriter
 from experiment_runner.experiment import Experiment, configuration_json
@@ -56,6 +57,7 @@ class RunOptions:
     compression: str = "zstd"
     show_progress: bool = True
     domain_id: int | None = None
+    foxglove_port: int | None = None  # a live Foxglove bridge in the runner's process
 
 
 @dataclass(frozen=True)
@@ -119,11 +121,12 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=lease.domain_id)
         processes: list[NodeProcess] = []
-        node = plant = executor = None
+        node = plant = executor = bridge = None
         configuration = configuration_json(experiment)
         writer = BagWriter(bag_dir, compression=options.compression,
                            custom_data={"configuration": configuration})
         try:
+            bridge = foxglove_bridge.in_process(options.foxglove_port, context)
             node = rclpy.create_node("experiment_runner", context=context,
                                      start_parameter_services=False)
             executor = SingleThreadedExecutor(context=context)
@@ -150,7 +153,8 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 "controller", package, executable, env, log_dir,
                 write_parameters_file(params_dir / "controller.yaml",
                                       experiment.controller_ros_parameters())))
-            plant = _hosted_plant(context, recorder.record_step, write_parameters_file(
+            tap = bridge.tee(recorder.record_step)
+            plant = _hosted_plant(context, tap, write_parameters_file(
                 params_dir / "plant.yaml", experiment.plant_parameters()))
             executor.add_node(plant)
 
@@ -201,6 +205,8 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             loop_wall_s = plant.loop_wall_s
         finally:
             writer.close()
+            if bridge is not None:
+                bridge.close()
             peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
             peak_rss_mb[HOST_PROCESS] = memory_mb("VmHWM")
             stop_all(processes)

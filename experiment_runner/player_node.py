@@ -37,6 +37,7 @@ from mcap.reader import make_reader
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -126,15 +127,19 @@ class BagPlayer(Node):
                                 if publish_clock else None)
         self.pending_steps = steps(raw_messages(self.bag, set(self.publishers_by_topic)))
         self.steps_played = 0
+        self.tap = None  # (topic, CDR bytes, log time): also handed every message published
 
     def publish_step(self, log_time_ns: int, messages: list) -> None:
         """/clock at the step's log time, then the step's messages as recorded."""
         if self.clock_publisher is not None:
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(log_time_ns, 1_000_000_000)
-            self.clock_publisher.publish(clock)
+            messages = [(contract.CLOCK_TOPIC, serialize_message(clock)), *messages]
         for topic, data in messages:
-            self.publishers_by_topic[topic].publish(data)
+            (self.clock_publisher if topic == contract.CLOCK_TOPIC and self.clock_publisher
+             else self.publishers_by_topic[topic]).publish(data)
+            if self.tap is not None:
+                self.tap(topic, data, log_time_ns)
         self.steps_played += 1
 
     def serve_steps(self) -> None:
@@ -183,6 +188,8 @@ def parser() -> argparse.ArgumentParser:
                    help="history depth of every publisher (default: as recorded)")
     p.add_argument("--no-clock", action="store_true",
                    help="do not publish /clock from the log times (replay the bag's own)")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="also serve the replay to Foxglove on ws://127.0.0.1:PORT")
     return p
 
 
@@ -203,7 +210,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     executor = SingleThreadedExecutor()
     executor.add_node(player)
+    bridge = None
     try:
+        if args.foxglove is not None:
+            from experiment_runner.foxglove_bridge import for_player  # (it imports this module)
+            bridge = for_player(player, args.foxglove)
         _spin_until(executor, time.monotonic() + args.delay)
         if args.step:
             player.serve_steps()
@@ -214,7 +225,12 @@ def main(argv: list[str] | None = None) -> int:
             player.get_logger().info(f"{args.bag}: {player.steps_played} steps replayed")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError as exc:  # the bridge's port is taken
+        print(f"bag-player: foxglove bridge: {exc}", file=sys.stderr)
+        return 1
     finally:
+        if bridge is not None:
+            bridge.close()
         executor.shutdown()
         player.destroy_node()
         rclpy.try_shutdown()

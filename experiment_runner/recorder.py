@@ -8,17 +8,20 @@ message is stamped with its step's simulated time, which is also the bag's log t
 paces the bag right. The ledger checks every step arrives on every data topic exactly once:
 repeats (after an alarm reset the plant re-sends the current step) are dropped, a gap is an
 error. The runner's own latched messages are recorded as it publishes them, /diagnostics (low
-rate, from every node) through a raw subscription. The recorder's own entities have no QoS-event
-handlers: each would be a waitable the executor walks on every step of the plant it shares the
-process with (see platform_sim.loop_entities).
+rate, from every node) and the parameter changes on /parameter_events (a gain tuned during the
+run) through raw subscriptions. The recorder's own entities have no QoS-event handlers: each
+would be a waitable the executor walks on every step of the plant it shares the process with
+(see platform_sim.loop_entities).
 """
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -29,6 +32,7 @@ from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVEN
 DATA_TOPICS = {contract.CLOCK_TOPIC: Clock, contract.STATE_TOPIC: JointState,
                contract.COMMAND_TOPIC: JointState}
 EVENT_TOPICS = {contract.DIAGNOSTICS_TOPIC: DiagnosticArray}
+PARAMETER_EVENTS_TOPIC = "/parameter_events"
 
 
 def type_name(msg_type: type) -> str:
@@ -94,6 +98,12 @@ class Recorder:
             node.create_subscription(msg_type, topic, self._event_callback(channel),
                                      QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
                                      raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
+        # Parameter changes at run time (live tuning), at the simulated time the loop is at.
+        self._parameters_channel = writer.add_topic(PARAMETER_EVENTS_TOPIC,
+                                                    type_name(ParameterEvent), "reliable")
+        node.create_subscription(ParameterEvent, PARAMETER_EVENTS_TOPIC, self._on_parameter_event,
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+                                 raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
 
     @property
     def complete_steps(self) -> int:
@@ -120,6 +130,12 @@ class Recorder:
                                    event_callbacks=NO_PUBLISHER_EVENTS).publish(cdr)
         self.writer.write(self.writer.add_topic(topic, type_name(msg_type), "transient_local"),
                           cdr, 0)
+
+    def _on_parameter_event(self, cdr: bytes) -> None:
+        """Changes only: every node announces its declarations at start-up too."""
+        if deserialize_message(cdr, ParameterEvent).changed_parameters:
+            self.writer.write(self._parameters_channel, cdr,
+                              self.ledger.complete_steps * self.ledger.period_ns)
 
     def _event_callback(self, channel: int):
         def callback(cdr: bytes) -> None:

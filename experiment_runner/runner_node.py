@@ -73,6 +73,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--output", default="results/runs", help="folder for bags/ and logs/")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="serve the run live to Foxglove on ws://127.0.0.1:PORT")
     p.add_argument("--print-config", action="store_true",
                    help="print the complete configuration as JSON and exit")
     return p
@@ -95,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     output = Path(args.output)
     options = RunOptions(compression=args.compression,
-                         show_progress=not args.quiet)
+                         show_progress=not args.quiet, foxglove_port=args.foxglove)
     try:
         result = run_experiment(experiment, output / "bags" / experiment.name,
                                 output / "logs" / experiment.name, options)

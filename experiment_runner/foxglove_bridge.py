@@ -1,0 +1,426 @@
+"""``foxglove-bridge`` (``ros2 run experiment_runner foxglove_bridge``): the graph in Foxglove.
+
+Examples::
+
+    foxglove-bridge                                   # ws://127.0.0.1:8765, the contract's topics
+    foxglove-bridge --port 8766 --topics /tf /rosout  # and other topics of standard types
+    experiment-runner --controller pdf --foxglove 8765 --output results/try   # in the runner
+    bag-player results/bags/cyclic_pdf --foxglove 8765 --rate 0.1             # a replay
+
+A Foxglove WebSocket server (foxglove.websocket.v1, on the Foxglove SDK) with one channel per
+topic: the topic's ros2msg schema, the same text our bags carry (experiment_runner.bag.schemas),
+and ``cdr`` encoding; every message is relayed as the CDR bytes that crossed DDS, with the log
+time a bag of this project gives it (the stamp it starts with: a step's simulated time). The
+server keeps at most ``--backlog`` messages per client and drops the oldest when a client does
+not read, so a slow or stalled client never holds the loop up. The standalone bridge reads the
+per-step topics best effort with a short keep-last queue: a DDS writer never waits for a best
+effort reader, so the bridge cannot back-pressure the lockstep loop either; in the runner, the
+bridge takes the per-step bytes from the plant's tap (no DDS reader at all), as the recorder does.
+
+Live tuning: the protocol's parameters capability lists, gets and sets the ROS parameters of
+every node of the graph that serves them, named ``/<node>.<parameter>`` (``/pdf_controller.pk1v``),
+through the nodes' own parameter services: their range checks and validation apply, and a
+refusal comes back to the client as an error status naming the parameter and the reason (the
+value it then shows is the node's, unchanged). The services capability calls
+/platform/servo_on, /platform/emergency_stop and /platform/reset_alarm. Every change a node
+accepts is on /parameter_events, which the runner records.
+"""
+import argparse
+import contextlib
+import socket
+import sys
+import threading
+from collections.abc import Callable
+
+import foxglove
+import rclpy
+from foxglove.websocket import Capability
+from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.utilities import remove_ros_args
+
+from experiment_runner import recorder
+from experiment_runner.bag.reader import CONFIGURATION_TOPIC
+from experiment_runner.bag.schemas import SCHEMA_ENCODING, interface_file, message_definition
+from experiment_runner.player_node import message_class
+from experiment_runner.processes import GraphError
+from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
+from platform_sim import contract
+
+PER_STEP_TOPICS = {contract.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
+                   contract.STATE_TOPIC: "sensor_msgs/msg/JointState",
+                   contract.COMMAND_TOPIC: "sensor_msgs/msg/JointState"}
+LATCHED_TOPICS = {contract.TRAJECTORY_TOPIC: "trajectory_msgs/msg/JointTrajectory",
+                  CONFIGURATION_TOPIC: "std_msgs/msg/String"}
+EVENT_TOPICS = {contract.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
+                PARAMETER_EVENTS_TOPIC: "rcl_interfaces/msg/ParameterEvent"}
+CONTRACT_TOPICS = {**PER_STEP_TOPICS, **LATCHED_TOPICS, **EVENT_TOPICS}
+SERVICES = {"/platform/servo_on": "std_srvs/srv/SetBool",
+            "/platform/emergency_stop": "std_srvs/srv/Trigger",
+            "/platform/reset_alarm": "std_srvs/srv/Trigger"}
+DEFAULT_BACKLOG = 256  # messages per client (a quarter of a second of steps)
+REQUEST_TIMEOUT_S = 5.0
+# A best-effort reader is never waited for by a writer; a short queue is all a live view needs.
+BEST_EFFORT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+Relay = Callable[[str, bytes, int], None]  # (topic, CDR bytes, log time in ns)
+
+
+def _ros2msg(name: str, text: str) -> foxglove.Schema:
+    return foxglove.Schema(name=name, encoding=SCHEMA_ENCODING, data=text.encode())
+
+
+def service_schema(type_name: str) -> foxglove.ServiceSchema:
+    """A service's request and response as ros2msg schemas, cut from its installed .srv file
+    (the three platform services have primitive fields only)."""
+    text = "\n" + interface_file(type_name, ".srv").read_text()
+    request, response = (part.lstrip("\n") for part in text.split("\n---\n"))
+    return foxglove.ServiceSchema(
+        name=type_name,
+        request=foxglove.MessageSchema(encoding="cdr",
+                                       schema=_ros2msg(f"{type_name}_Request", request)),
+        response=foxglove.MessageSchema(encoding="cdr",
+                                        schema=_ros2msg(f"{type_name}_Response", response)))
+
+
+def log_time_of(topic: str, cdr: bytes) -> int:
+    """The log time a bag of this project gives the message: its leading stamp (a step's
+    simulated time for the per-step topics), 0 for the latched topics."""
+    return 0 if topic in LATCHED_TOPICS else leading_stamp_ns(cdr)
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port nobody listens on right now (for tests and benchmarks)."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+class GraphGateway:
+    """The bridge's ROS side: its own node, spun in a thread of its own, with raw subscriptions
+    to the topics it relays, parameter clients of the graph's nodes and the platform services.
+    The SDK calls its request handlers on its own threads; they wait for the ROS answers."""
+
+    def __init__(self, context: rclpy.Context, subscriptions: dict[str, str],
+                 relay: Relay) -> None:
+        self.node = rclpy.create_node("foxglove_bridge", context=context,
+                                      start_parameter_services=False)
+        for topic, type_name in subscriptions.items():
+            qos = (BEST_EFFORT_QOS if topic in PER_STEP_TOPICS else
+                   LATCHED_QOS if topic in LATCHED_TOPICS else EVENT_QOS)
+            self.node.create_subscription(
+                message_class(type_name), topic,
+                lambda cdr, topic=topic: relay(topic, cdr, log_time_of(topic, cdr)),
+                qos, raw=True)
+        self._clients = {name: self.node.create_client(message_class(type_name), name)
+                         for name, type_name in SERVICES.items()}
+        self._parameter_clients: dict[str, AsyncParameterClient] = {}
+        self._lock = threading.Lock()
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self._executor.spin()
+        except (ExternalShutdownException, ShutdownException):
+            pass
+
+    def close(self) -> None:
+        self._executor.shutdown()
+        self._thread.join(5)
+        self.node.destroy_node()
+
+    def _wait(self, future, what: str):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(REQUEST_TIMEOUT_S):
+            raise TimeoutError(f"{what}: no answer within {REQUEST_TIMEOUT_S:g} s")
+        return future.result()
+
+    # -- services --------------------------------------------------------------------------
+    def call_service(self, name: str, request_cdr: bytes) -> bytes:
+        client = self._clients[name]
+        if not client.service_is_ready():
+            raise RuntimeError(f"{name}: service not available")
+        srv_type = message_class(SERVICES[name])
+        request = deserialize_message(request_cdr, srv_type.Request)
+        return serialize_message(self._wait(client.call_async(request), name))
+
+    # -- parameters ------------------------------------------------------------------------
+    def parameter_nodes(self) -> list[str]:
+        """Fully qualified names of the nodes that serve their parameters, this one excepted."""
+        services = {name for name, _ in self.node.get_service_names_and_types()}
+        return sorted(full for name, namespace in self.node.get_node_names_and_namespaces()
+                      if (full := f"{namespace.rstrip('/')}/{name}") != "/foxglove_bridge"
+                      and f"{full}/list_parameters" in services)
+
+    def _client(self, node: str) -> AsyncParameterClient:
+        with self._lock:
+            if node not in self._parameter_clients:
+                self._parameter_clients[node] = AsyncParameterClient(self.node, node)
+            client = self._parameter_clients[node]
+        if not client.wait_for_services(REQUEST_TIMEOUT_S):
+            raise TimeoutError(f"{node}: parameter services not available")
+        return client
+
+    def get(self, node: str, names: list[str] | None = None) -> dict[str, object]:
+        """{name: value} of the node's parameters (all of them without ``names``)."""
+        client = self._client(node)
+        if names is None:
+            names = list(self._wait(client.list_parameters(), f"{node} list").result.names)
+        values = self._wait(client.get_parameters(names), f"{node} get").values
+        if len(values) != len(names):  # rclpy answers nothing if one of them is not declared
+            if len(names) == 1:
+                raise ValueError(f"{node}: no parameter {names[0]}")
+            found = {}
+            for name in names:
+                with contextlib.suppress(ValueError):
+                    found.update(self.get(node, [name]))
+            return found
+        return {n: parameter_value_to_python(v) for n, v in zip(names, values, strict=True)}
+
+    def set(self, node: str, values: dict[str, object]) -> dict[str, str]:
+        """Set parameters on ``node`` as their current types; {name: reason} of the refused."""
+        current = self.get(node, list(values))
+        parameters = [_typed_parameter(n, current[n], v) for n, v in values.items()]
+        results = self._wait(self._client(node).set_parameters(parameters), f"{node} set")
+        return {p.name: r.reason or "refused" for p, r in zip(parameters, results.results,
+                                                              strict=True)
+                if not r.successful}
+
+
+def _typed_parameter(name: str, current: object, value: object) -> Parameter:
+    """``value`` as a ROS parameter of the current value's type (JSON has one number type)."""
+    if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    elif isinstance(current, list) and current and isinstance(current[0], float):
+        value = [float(v) for v in value]
+    return Parameter(name, value=value)
+
+
+def foxglove_parameter(name: str, value: object) -> foxglove.Parameter:
+    """A ROS value as a Foxglove parameter, floats kept floats (1600.0 is not 1600)."""
+    if isinstance(value, float):
+        return foxglove.Parameter(name, value=value, type=foxglove.ParameterType.Float64)
+    if isinstance(value, list) and value and isinstance(value[0], float):
+        return foxglove.Parameter(name, value=value, type=foxglove.ParameterType.Float64Array)
+    return foxglove.Parameter(name, value=list(value) if isinstance(value, tuple) else value)
+
+
+def split_parameter_name(full: str) -> tuple[str, str]:
+    """('/pdf_controller', 'design_model.mass_kg') from '/pdf_controller.design_model.mass_kg'
+    (node names have no dots)."""
+    node, dot, name = full.partition(".")
+    if not (node.startswith("/") and dot and name):
+        raise ValueError(f"{full!r}: expected /<node>.<parameter>")
+    return node, name
+
+
+class _Listener(foxglove.websocket.ServerListener):
+    """The protocol's parameter requests, answered through the gateway."""
+
+    def __init__(self, bridge: "FoxgloveBridge") -> None:
+        self.bridge = bridge
+
+    def on_get_parameters(self, client, param_names, request_id=None):
+        gateway = self.bridge.gateway
+        by_node: dict[str, list[str] | None] = {}
+        try:
+            if not param_names:
+                by_node = dict.fromkeys(gateway.parameter_nodes())
+            for full in param_names:
+                node, name = split_parameter_name(full)
+                by_node.setdefault(node, []).append(name)
+        except ValueError as exc:
+            self.bridge.report(f"get parameters: {exc}")
+        answered = []
+        for node, names in by_node.items():
+            try:
+                answered += [foxglove_parameter(f"{node}.{n}", v)
+                             for n, v in gateway.get(node, names).items()]
+            except (ValueError, TimeoutError) as exc:
+                self.bridge.report(f"get parameters: {exc}")
+        return answered
+
+    def on_set_parameters(self, client, parameters, request_id=None):
+        gateway = self.bridge.gateway
+        answered = []
+        for parameter in parameters:
+            try:
+                node, name = split_parameter_name(parameter.name)
+                refused = gateway.set(node, {name: parameter.get_value()})
+                if refused:
+                    self.bridge.report(f"{parameter.name} refused: {refused[name]}")
+                value = gateway.get(node, [name])[name]
+            except (ValueError, TypeError, TimeoutError) as exc:
+                self.bridge.report(f"{parameter.name} not set: {exc}")
+                continue
+            answered.append(foxglove_parameter(parameter.name, value))
+        return answered
+
+
+class FoxgloveBridge:
+    """The WebSocket server, its channels, and (with ``context``) the graph's parameters and
+    services. ``relay`` is safe to call from any thread; it never blocks on a client."""
+
+    def __init__(self, topics: dict[str, str], port: int, host: str = "127.0.0.1",
+                 context: rclpy.Context | None = None,
+                 subscriptions: dict[str, str] | None = None,
+                 backlog: int = DEFAULT_BACKLOG) -> None:
+        self.sdk_context = foxglove.Context()
+        self._log = {}
+        for topic, type_name in topics.items():
+            channel = foxglove.Channel(topic, message_encoding="cdr",
+                                       schema=_ros2msg(type_name, message_definition(type_name)),
+                                       context=self.sdk_context)
+            self._log[topic] = channel.base.log
+        self.gateway = None
+        options = {}
+        if context is not None:
+            self.gateway = GraphGateway(context, subscriptions or {}, self.relay)
+            options = {"capabilities": [Capability.Parameters, Capability.Services],
+                       "server_listener": _Listener(self),
+                       "services": [foxglove.Service(name, schema=service_schema(type_name),
+                                                     handler=self._service_handler(name))
+                                    for name, type_name in SERVICES.items()]}
+        self.server = foxglove.start_server(
+            name="servo-emulator", host=host, port=port, supported_encodings=["cdr"],
+            context=self.sdk_context, message_backlog_size=backlog, **options)
+        self._reports = 0
+
+    def relay(self, topic: str, cdr: bytes, log_time_ns: int) -> None:
+        log = self._log.get(topic)
+        if log is not None:
+            log(cdr, log_time_ns)
+
+    def tee(self, tap: Callable[[str, bytes, int], None]) -> Callable[[str, bytes, int], None]:
+        """A plant tap that feeds ``tap`` (the recorder) and then this bridge."""
+        relay = self.relay
+
+        def both(topic: str, cdr: bytes, stamp_ns: int) -> None:
+            tap(topic, cdr, stamp_ns)
+            relay(topic, cdr, stamp_ns)
+        return both
+
+    def report(self, text: str) -> None:
+        """An error status to every client (Foxglove shows it in its problems list)."""
+        self._reports += 1
+        self.server.publish_status(text, foxglove.StatusLevel.Error, f"bridge-{self._reports}")
+
+    def _service_handler(self, name: str):
+        def handle(request: foxglove.ServiceRequest) -> bytes:
+            return self.gateway.call_service(name, request.payload)
+        return handle
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    def close(self) -> None:
+        self.server.stop()
+        if self.gateway is not None:
+            self.gateway.close()
+
+
+class _NoBridge:
+    """What a run without ``--foxglove`` gets: the tap unchanged, nothing to close."""
+
+    def tee(self, tap):
+        return tap
+
+    def close(self) -> None:
+        pass
+
+
+def in_process(port: int | None, context: rclpy.Context):
+    """The bridge of a process hosting the plant (the runner): per-step topics from the plant's
+    tap (``bridge.tee(recorder.record_step)``), the others from DDS, parameters and services
+    of the graph. None: no bridge."""
+    if port is None:
+        return _NoBridge()
+    others = {t: n for t, n in CONTRACT_TOPICS.items() if t not in PER_STEP_TOPICS}
+    try:
+        bridge = FoxgloveBridge(CONTRACT_TOPICS, port, context=context, subscriptions=others)
+    except RuntimeError as exc:  # the port is taken
+        raise GraphError(f"foxglove bridge on port {port}: {exc}") from None
+    print(f"foxglove bridge: ws://127.0.0.1:{bridge.port}", file=sys.stderr, flush=True)
+    return bridge
+
+
+def for_player(player, port: int) -> FoxgloveBridge:
+    """The bridge of a bag player: its topics as the bag types them, fed as it publishes."""
+    topics = {topic: recorder.type_name(publisher.msg_type)
+              for topic, publisher in player.publishers_by_topic.items()}
+    if player.clock_publisher is not None:
+        topics[contract.CLOCK_TOPIC] = PER_STEP_TOPICS[contract.CLOCK_TOPIC]
+    bridge = FoxgloveBridge(topics, port)
+    player.tap = bridge.relay
+    print(f"foxglove bridge: ws://127.0.0.1:{bridge.port}", file=sys.stderr, flush=True)
+    return bridge
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="foxglove-bridge", description=__doc__.split("\n")[0],
+                                epilog=__doc__.split("\n\n", 1)[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: local)")
+    p.add_argument("--topics", nargs="+", default=[],
+                   help="other topics to relay (standard types, found on the graph)")
+    p.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG,
+                   help="messages kept per client before the oldest are dropped")
+    return p
+
+
+def _other_topics(node, wanted: list[str]) -> dict[str, str]:
+    found = dict(node.get_topic_names_and_types())
+    missing = [t for t in wanted if t not in found]
+    if missing:
+        raise ValueError(f"not on the graph (yet): {', '.join(missing)}")
+    return {t: found[t][0] for t in wanted}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else ["foxglove-bridge", *argv]
+    args = parser().parse_args(remove_ros_args(argv)[1:])
+    if args.backlog < 1 or not 0 <= args.port < 65536:
+        print("foxglove-bridge: invalid arguments: --backlog must be positive, --port a port",
+              file=sys.stderr)
+        return 2
+    rclpy.init(args=argv)
+    context = rclpy.get_default_context()
+    bridge = None
+    try:
+        topics = dict(CONTRACT_TOPICS)
+        if args.topics:
+            probe = rclpy.create_node("foxglove_bridge_probe", start_parameter_services=False)
+            rclpy.spin_once(probe, timeout_sec=1.0)  # discovery
+            topics.update(_other_topics(probe, args.topics))
+            probe.destroy_node()
+        bridge = FoxgloveBridge(topics, args.port, args.host, context=context,
+                                subscriptions=topics, backlog=args.backlog)
+        print(f"foxglove-bridge: ws://{args.host}:{bridge.port}, {len(topics)} topics",
+              file=sys.stderr, flush=True)
+        threading.Event().wait()
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        print(f"foxglove-bridge: {exc}", file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if bridge is not None:
+            bridge.close()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
