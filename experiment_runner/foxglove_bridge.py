@@ -30,6 +30,7 @@ import contextlib
 import socket
 import sys
 import threading
+import time
 from collections.abc import Callable
 
 import foxglove
@@ -409,7 +410,8 @@ def main(argv: list[str] | None = None) -> int:
                                 subscriptions=topics, backlog=args.backlog)
         print(f"foxglove-bridge: ws://{args.host}:{bridge.port}, {len(topics)} topics",
               file=sys.stderr, flush=True)
-        threading.Event().wait()
+        while context.ok():  # until SIGINT or SIGTERM (rclpy's handlers shut it down)
+            time.sleep(0.1)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         print(f"foxglove-bridge: {exc}", file=sys.stderr)
         return 1

@@ -13,6 +13,7 @@ node spinning in the test process, and stops every process by PID when the test 
 Messages a node publishes before the probe matched are lost (DDS); the plant re-sends its first
 state until it is answered, so a lockstep graph still starts whatever the order.
 """
+import hashlib
 import os
 import threading
 import time
@@ -23,11 +24,13 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from mcap.reader import make_reader
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from experiment_runner.bag.reader import bag_files
 from experiment_runner.processes import (
     DomainLease,
     NodeProcess,
@@ -145,6 +148,18 @@ class GraphHarness:
         self.context.try_shutdown()
         self._spinner.join(5)
         self.lease.release()
+
+
+def payload_digests(bag: Path, topics: tuple[str, ...]) -> dict[str, str]:
+    """A SHA-256 per topic of every message's log time and CDR bytes, in the bag's order: two
+    bags with equal digests hold the same messages, byte for byte."""
+    digests = {t: hashlib.sha256() for t in topics}
+    for path in bag_files(bag):
+        with open(path, "rb") as f:
+            for _, channel, message in make_reader(f).iter_messages(topics=list(topics)):
+                digests[channel.topic].update(message.log_time.to_bytes(8, "little"))
+                digests[channel.topic].update(message.data)
+    return {t: d.hexdigest() for t, d in digests.items()}
 
 
 def pids_mentioning(text: str) -> list[int]:

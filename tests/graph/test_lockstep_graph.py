@@ -2,7 +2,6 @@
 recording runner. What they publish and what the bag holds must be the lockstep loop, step by
 step."""
 import dataclasses
-import hashlib
 import os
 import subprocess
 import sys
@@ -17,6 +16,7 @@ from experiment_runner.bag.reader import bag_files, iter_messages, load_run
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.inprocess import run_in_process
+from experiment_runner.testing import payload_digests
 from platform_sim import contract
 
 pytestmark = pytest.mark.graph
@@ -39,16 +39,6 @@ def recorded(tmp_path_factory):
     bag = tmp_path_factory.mktemp("graph") / "bag"
     result = run_experiment(experiment, bag, options=RunOptions(show_progress=False))
     return experiment, result
-
-
-def payload_digests(bag) -> dict[str, str]:
-    digests = {t: hashlib.sha256() for t in DATA_TOPICS}
-    for path in bag_files(bag):
-        with open(path, "rb") as f:
-            for _, channel, message in make_reader(f).iter_messages(topics=list(DATA_TOPICS)):
-                digests[channel.topic].update(message.log_time.to_bytes(8, "little"))
-                digests[channel.topic].update(message.data)
-    return {t: d.hexdigest() for t, d in digests.items()}
 
 
 def test_every_step_is_in_the_bag_once_and_decodes(recorded):
@@ -129,7 +119,7 @@ def test_same_configuration_gives_the_same_bag_even_under_load(recorded, tmp_pat
         for p in burners:
             p.kill()
             p.wait()
-    assert payload_digests(again.bag) == payload_digests(result.bag)
+    assert payload_digests(again.bag, DATA_TOPICS) == payload_digests(result.bag, DATA_TOPICS)
 
 
 def test_runner_executable_records_a_bag_and_exits_zero(tmp_path):

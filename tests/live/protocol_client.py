@@ -1,0 +1,125 @@
+"""A foxglove.websocket.v1 client written from the protocol's specification on the plain
+``websockets`` library: nothing of the Foxglove SDK the bridge is built on, so the tests see
+the bridge as Foxglove (or any other client) does."""
+import contextlib
+import json
+import struct
+import time
+
+from websockets.sync.client import connect
+
+# foxglove.websocket.v1 as the SDK (0.30) names it now: the same messages, a new name.
+SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+MESSAGE_DATA, SERVICE_CALL_RESPONSE = 0x01, 0x03
+SERVICE_CALL_REQUEST = 0x02
+
+
+class ProtocolClient:
+    def __init__(self, port: int, timeout_s: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        self._stack = contextlib.ExitStack()
+        while True:
+            try:
+                self.ws = self._stack.enter_context(connect(
+                    f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None,
+                    open_timeout=5))
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        self.server_info: dict = {}
+        self.channels: dict[str, dict] = {}  # topic -> advertised channel
+        self.services: dict[str, dict] = {}  # name -> advertised service
+        self.messages: dict[int, list[tuple[int, bytes]]] = {}  # subscription -> (time, data)
+        self.json_ops: list[dict] = []
+        self._next_id = 0
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def _id(self) -> int:
+        self._next_id += 1
+        return self._next_id
+
+    def send(self, op: str, **fields) -> None:
+        self.ws.send(json.dumps({"op": op, **fields}))
+
+    def pump(self, timeout_s: float = 0.1) -> None:
+        """Read and sort what the server sent within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                frame = self.ws.recv(timeout=left)
+            except TimeoutError:
+                return
+            if isinstance(frame, bytes):
+                self._binary(frame)
+            else:
+                self._json(json.loads(frame))
+
+    def _json(self, message: dict) -> None:
+        op = message["op"]
+        if op == "serverInfo":
+            self.server_info = message
+        elif op == "advertise":
+            self.channels.update({c["topic"]: c for c in message["channels"]})
+        elif op == "advertiseServices":
+            self.services.update({s["name"]: s for s in message["services"]})
+        self.json_ops.append(message)
+
+    def _binary(self, frame: bytes) -> None:
+        if frame[0] == MESSAGE_DATA:
+            subscription, log_time = struct.unpack_from("<IQ", frame, 1)
+            self.messages.setdefault(subscription, []).append((log_time, frame[13:]))
+        elif frame[0] == SERVICE_CALL_RESPONSE:
+            service, call, length = struct.unpack_from("<III", frame, 1)
+            self.json_ops.append({"op": "serviceCallResponse", "callId": call,
+                                  "encoding": frame[13:13 + length].decode(),
+                                  "payload": frame[13 + length:]})
+
+    def wait_for(self, predicate, timeout_s: float, what: str):
+        deadline = time.monotonic() + timeout_s
+        while not (found := predicate()):
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            self.pump()
+        return found
+
+    def reply(self, op: str, timeout_s: float = 20.0, **match) -> dict:
+        """The first message of ``op`` whose fields match ``match`` (consumed)."""
+        def find():
+            for message in self.json_ops:
+                if message["op"] == op and all(message.get(k) == v for k, v in match.items()):
+                    self.json_ops.remove(message)
+                    return message
+            return None
+        return self.wait_for(find, timeout_s, f"{op} {match}")
+
+    def subscribe(self, topic: str) -> int:
+        subscription = self._id()
+        self.send("subscribe", subscriptions=[{"id": subscription,
+                                               "channelId": self.channels[topic]["id"]}])
+        return subscription
+
+    def get_parameters(self, names: list[str]) -> dict:
+        request = f"get-{self._id()}"
+        self.send("getParameters", parameterNames=names, id=request)
+        return {p["name"]: p["value"]
+                for p in self.reply("parameterValues", id=request)["parameters"]}
+
+    def set_parameters(self, values: dict) -> dict:
+        request = f"set-{self._id()}"
+        self.send("setParameters", parameters=[{"name": n, "value": v}
+                                               for n, v in values.items()], id=request)
+        return {p["name"]: p["value"]
+                for p in self.reply("parameterValues", id=request)["parameters"]}
+
+    def call_service(self, name: str, payload: bytes) -> dict:
+        call = self._id()
+        encoding = b"cdr"
+        self.ws.send(struct.pack("<BIII", SERVICE_CALL_REQUEST, self.services[name]["id"], call,
+                                 len(encoding)) + encoding + payload)
+        return self.wait_for(lambda: next(
+            (m for m in self.json_ops if m.get("callId") == call and m["op"] in (
+                "serviceCallResponse", "serviceCallFailure")), None), 20, f"call {call}")

@@ -1,0 +1,231 @@
+"""The Foxglove bridge seen from a client that is not ours (tests/live/protocol_client.py, on the
+plain websockets library): what it advertises, what it relays, live tuning and the platform
+services through the protocol, and that no client, however slow or gone, touches the run."""
+import os
+import signal
+import subprocess
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ament_index_python.packages import get_package_prefix
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
+from protocol_client import ProtocolClient
+from rclpy.serialization import deserialize_message, serialize_message
+from std_srvs.srv import Trigger
+
+from experiment_runner.bag.reader import iter_messages, load_run
+from experiment_runner.bag.schemas import message_definition
+from experiment_runner.experiment import Experiment
+from experiment_runner.foxglove_bridge import (
+    CONTRACT_TOPICS,
+    PER_STEP_TOPICS,
+    foxglove_parameter,
+    free_port,
+    service_schema,
+    split_parameter_name,
+)
+from experiment_runner.graph import RunOptions, run_experiment
+from experiment_runner.inprocess import run_in_process
+from experiment_runner.player_node import raw_messages
+from experiment_runner.processes import DomainLease, graph_environment
+from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC
+from experiment_runner.testing import payload_digests
+from platform_sim import contract
+
+LIB = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner"
+PK1V = "/pdf_controller.pk1v"
+
+
+def cyclic(cycles: int, name: str = "live") -> Experiment:
+    return Experiment.from_dict({
+        "name": name, "controller": "pdf", "plant": {"fidelity": "analytical"},
+        "trajectory": {"profile": "cyclic", "amplitude_m": 0.03, "cycle_period_s": 0.4,
+                       "cycles": cycles, "dwell_s": 0.05, "settle_s": 0.2}})
+
+
+def decode(channel: dict, data: bytes):
+    schema = Schema(id=channel["id"], name=channel["schemaName"], encoding="ros2msg",
+                    data=channel["schema"].encode())
+    return DecoderFactory().decoder_for("cdr", schema)(data)
+
+
+# -- pure helpers ----------------------------------------------------------------------------
+def test_parameter_names_and_values_map_both_ways():
+    assert split_parameter_name("/pdf_controller.design_model.mass_kg") == (
+        "/pdf_controller", "design_model.mass_kg")
+    with pytest.raises(ValueError, match="expected /<node>.<parameter>"):
+        split_parameter_name("pk1v")
+    assert foxglove_parameter("/a.b", 1600.0).get_value() == 1600.0
+    assert isinstance(foxglove_parameter("/a.b", 1600.0).get_value(), float)
+
+
+def test_service_schemas_are_the_srv_halves():
+    schema = service_schema("std_srvs/srv/SetBool")
+    assert schema.request.schema.data.decode().startswith("bool data")
+    assert schema.response.schema.data.decode().startswith("bool success")
+    assert service_schema("std_srvs/srv/Trigger").request.schema.data == b""
+
+
+# -- in the runner: advertise, relay, tune, stop ---------------------------------------------
+@pytest.mark.graph
+def test_runner_bridge_relays_tunes_the_gain_and_stops_the_platform(tmp_path):
+    port = free_port()
+    experiment = cyclic(40)
+    experiment_file = tmp_path / "live.yaml"
+    experiment_file.write_text(yaml.safe_dump(experiment.to_dict()))
+    runner = subprocess.Popen(
+        [str(LIB / "runner"), "--quiet", "--output", str(tmp_path), "--foxglove", str(port),
+         "--experiment", str(experiment_file)],
+        env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        client = ProtocolClient(port)
+        client.wait_for(lambda: set(CONTRACT_TOPICS) <= set(client.channels), 30, "channels")
+        assert client.ws.subprotocol in ("foxglove.websocket.v1", "foxglove.sdk.v1")
+        assert {"parameters", "services"} <= set(client.server_info["capabilities"])
+        for topic, type_name in CONTRACT_TOPICS.items():
+            channel = client.channels[topic]
+            assert (channel["encoding"], channel["schemaEncoding"], channel["schemaName"]) == (
+                "cdr", "ros2msg", type_name)
+            assert channel["schema"] == message_definition(type_name)
+
+        states = client.subscribe(contract.STATE_TOPIC)
+        client.wait_for(lambda: len(client.messages.get(states, [])) >= 50, 60, "50 states")
+        for log_time, data in client.messages[states][:50]:
+            state = decode(client.channels[contract.STATE_TOPIC], data)
+            assert tuple(state.name) == contract.STATE_JOINTS
+            stamp = state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec
+            assert stamp == log_time and stamp % round(experiment.period_s * 1e9) == 0
+
+        everything = client.get_parameters([])
+        assert everything[PK1V] == experiment.controller_config().pk1v
+        assert "/platform_sim.loop.period_s" in everything
+        assert client.set_parameters({PK1V: 1200}) == {PK1V: 1200.0}
+        assert client.get_parameters([PK1V]) == {PK1V: 1200.0}
+        refused = client.set_parameters({PK1V: -5.0})
+        assert refused == {PK1V: 1200.0}  # the node's value, unchanged
+        status = client.reply("status")
+        assert "pk1v" in status["message"] and "out of range" in status["message"]
+
+        client.wait_for(lambda: set(SERVICE_NAMES) <= set(client.services), 10, "services")
+        answer = client.call_service("/platform/emergency_stop",
+                                     serialize_message(Trigger.Request()))
+        assert answer["op"] == "serviceCallResponse", answer
+        response = deserialize_message(answer["payload"], Trigger.Response)
+        assert response.success and "emergency stop" in response.message
+        client.close()
+        _, stderr = runner.communicate(timeout=60)
+    finally:
+        runner.kill()
+        runner.wait()
+    assert runner.returncode == 1 and "emergency stop" in stderr, stderr
+
+    bag = tmp_path / "bags" / experiment.name
+    changes = [(m.log_time_ns, p.name, p.value.double_value)
+               for m in iter_messages(bag, [PARAMETER_EVENTS_TOPIC])
+               for p in m.message.changed_parameters]
+    assert [c[1:] for c in changes] == [("pk1v", 1200.0)]  # the refused one is not there
+    change_step = changes[0][0] // round(experiment.period_s * 1e9)
+    graph = load_run(bag).command_force_n
+    nominal = run_in_process(experiment).command_force_n[:len(graph)]
+    differ = np.flatnonzero(np.any(graph != nominal, axis=1))
+    # Exactly the nominal loop until the change, another gain from the next commands on.
+    assert differ.size and change_step - 2 <= differ[0] <= change_step + 2, (
+        differ[:3], change_step)
+
+
+SERVICE_NAMES = ("/platform/servo_on", "/platform/emergency_stop", "/platform/reset_alarm")
+
+
+# -- standalone: many clients, a stalled one, one that leaves; and the player ----------------
+def _reader(client: ProtocolClient, stop: threading.Event, leave_after: int | None) -> None:
+    client.subscriptions = {topic: client.subscribe(topic) for topic in CONTRACT_TOPICS}
+    states = client.subscriptions[contract.STATE_TOPIC]
+    while not stop.is_set():
+        client.pump()
+        if leave_after is not None and len(client.messages.get(states, [])) >= leave_after:
+            break
+    client.close()
+
+
+@pytest.fixture(scope="module")
+def baseline(tmp_path_factory):
+    """The run without any bridge."""
+    experiment = cyclic(3, "baseline")
+    bag = tmp_path_factory.mktemp("baseline") / "bag"
+    return experiment, run_experiment(experiment, bag, options=RunOptions(show_progress=False))
+
+
+@pytest.mark.graph
+def test_no_client_can_touch_the_run_or_its_bag(baseline, tmp_path):
+    experiment, without = baseline
+    with DomainLease() as lease:
+        domain = lease.domain_id
+    port = free_port()
+    bridge = subprocess.Popen([str(LIB / "foxglove_bridge"), "--port", str(port)],
+                              env=graph_environment(domain), stderr=subprocess.PIPE, text=True)
+    stop, threads = threading.Event(), []
+    try:
+        clients = [ProtocolClient(port) for _ in range(5)]
+        for client in clients:
+            client.wait_for(lambda c=client: set(CONTRACT_TOPICS) <= set(c.channels), 30,
+                            "channels")
+        stalled = clients.pop()  # subscribes to everything, then never reads again
+        for topic in CONTRACT_TOPICS:
+            stalled.subscribe(topic)
+        threads = [threading.Thread(target=_reader, args=(c, stop, 200 if i == 0 else None))
+                   for i, c in enumerate(clients)]
+        for thread in threads:
+            thread.start()
+        with_bridge = run_experiment(experiment, tmp_path / "bag", options=RunOptions(
+            show_progress=False, domain_id=domain))
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(10)
+        bridge.send_signal(signal.SIGINT)
+        try:
+            bridge.wait(10)
+        except subprocess.TimeoutExpired:
+            bridge.kill()
+            bridge.wait()
+    assert bridge.returncode == 0, bridge.stderr.read()
+    assert with_bridge.steps == experiment.steps
+    topics = (*PER_STEP_TOPICS, contract.TRAJECTORY_TOPIC)
+    assert payload_digests(with_bridge.bag, topics) == payload_digests(without.bag, topics)
+
+    recorded = set(recorded_states(with_bridge.bag))
+    left, *staying = clients
+    for client in staying:  # whatever arrived is exactly what the bag holds
+        received = client.messages[client.subscriptions[contract.STATE_TOPIC]]
+        assert received and set(received) <= recorded
+    assert 200 <= len(left.messages[left.subscriptions[contract.STATE_TOPIC]]) < experiment.steps
+
+
+def recorded_states(bag: Path) -> list[tuple[int, bytes]]:
+    return [(t, bytes(data)) for t, _, data in raw_messages(bag, {contract.STATE_TOPIC})]
+
+
+@pytest.mark.graph
+def test_the_player_serves_the_bag_it_replays(baseline, tmp_path):
+    experiment, run = baseline
+    port = free_port()
+    with DomainLease() as lease:
+        player = subprocess.Popen(
+            [str(LIB / "player"), str(run.bag), "--foxglove", str(port), "--delay", "5",
+             "--rate", "0.5"],
+            env=graph_environment(lease.domain_id), stderr=subprocess.PIPE, text=True)
+        try:
+            client = ProtocolClient(port)
+            client.wait_for(lambda: contract.STATE_TOPIC in client.channels, 20, "channels")
+            states = client.subscribe(contract.STATE_TOPIC)
+            client.wait_for(lambda: len(client.messages.get(states, [])) >= experiment.steps,
+                            60, "every state")
+            assert player.wait(30) == 0, player.stderr.read()
+        finally:
+            player.kill()
+            player.wait()
+    assert client.messages[states] == recorded_states(run.bag)
