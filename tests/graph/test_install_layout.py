@@ -11,7 +11,7 @@ from experiment_runner.processes import graph_environment
 EXECUTABLES = {"platform_sim": ["plant"], "servo_controller": ["smc", "pdf"],
                "experiment_runner": ["runner", "analyse", "player", "repair", "identify_plant",
                                      "design_smc", "reduce_to_pdf", "frequency_response",
-                                     "servo_design_chain"]}
+                                     "servo_design_chain", "foxglove_bridge"]}
 
 
 @pytest.mark.parametrize("package", sorted(EXECUTABLES))
@@ -30,6 +30,8 @@ def bad_invocation(package: str, executable: str, tmp_path: Path) -> tuple[list[
         return ["--ros-args", "-p", "stale_state_timeout_s:=-1.0"], "stale_state_timeout_s"
     if executable == "runner":
         return ["--controller", "nonexistent"], "nonexistent"
+    if executable == "foxglove_bridge":
+        return ["--backlog", "0"], "backlog"
     if executable in ("analyse", "player", "repair"):
         return [str(tmp_path / "no_such_bag")], "no_such_bag"
     return [str(tmp_path / "no_such_file")], "required: --output"  # the design tools
