@@ -4,10 +4,10 @@
 (b) the lockstep graph's cost per step, high-fidelity plant and PDF at 1 ms, without and with
 recording; (c) the same experiment in-process; (d) the recorder alone (the plant's tap into the
 ledger and the bag writer); (e) the analysis of a recorded 60 s bag, in its own process; and the
-peak memory of every process, for a 60 s experiment. The machine's load drifts (other jobs, CPU
-frequency), so (a) and (b) are measured in interleaved rounds: each round's ratios compare
-neighbours in time, and the median over rounds is reported. Printed, and written to
-results/bench.json.
+peak memory of every process, for a 60 s experiment; (f) what a connected Foxglove client
+costs (benchmarks.foxglove). The machine's load drifts (other jobs, CPU frequency), so (a) and
+(b) are measured in interleaved rounds: each round's ratios compare neighbours in time, and the
+median over rounds is reported. Printed, and written to results/bench.json.
 """
 import argparse
 import json
@@ -134,6 +134,7 @@ def _median(values: list[float]) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from benchmarks import foxglove  # (it imports this module's experiment)
     p = argparse.ArgumentParser(prog="make bench", description=__doc__.split("\n")[0])
     p.add_argument("--results", default="results")
     p.add_argument("--seconds", type=float, default=20.0,
@@ -179,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         out["d_recorder_msgs_per_s"] = recorder_messages_per_s(100_000, work)
         print(f"(e) analysis of the {args.memory_seconds:g} s bag ...", flush=True)
         out["e_analysis"] = analysis(long_run.bag)
+        out["f_foxglove"] = foxglove.bench(e, work, args.rounds)
     step_s = e.period_s
     out["real_time_factors"] = {
         "graph": step_s / (out["b_graph_us"] * 1e-6),

@@ -1,5 +1,5 @@
-"""The Foxglove bridge seen from a client that is not ours (tests/live/protocol_client.py, on the
-plain websockets library): what it advertises, what it relays, live tuning and the platform
+"""The Foxglove bridge seen from a client that is not ours (experiment_runner.foxglove_client,
+on the plain websockets library): what it advertises, what it relays, live tuning and the platform
 services through the protocol, and that no client, however slow or gone, touches the run."""
 import os
 import signal
@@ -13,7 +13,6 @@ import yaml
 from ament_index_python.packages import get_package_prefix
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
-from protocol_client import ProtocolClient
 from rclpy.serialization import deserialize_message, serialize_message
 from std_srvs.srv import Trigger
 
@@ -28,6 +27,7 @@ from experiment_runner.foxglove_bridge import (
     service_schema,
     split_parameter_name,
 )
+from experiment_runner.foxglove_client import ProtocolClient
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.inprocess import run_in_process
 from experiment_runner.player_node import raw_messages

@@ -1,11 +1,17 @@
 """A foxglove.websocket.v1 client written from the protocol's specification on the plain
-``websockets`` library: nothing of the Foxglove SDK the bridge is built on, so the tests see
-the bridge as Foxglove (or any other client) does."""
+``websockets`` library (a test dependency): nothing of the Foxglove SDK the bridge is built on,
+so the tests and the benchmark see the bridge as Foxglove (or any other client) does.
+
+``python -m experiment_runner.foxglove_client PORT``: a client that subscribes to every channel
+and reads until the server goes, then prints how many messages it got (the benchmark's client).
+"""
 import contextlib
 import json
 import struct
+import sys
 import time
 
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 # foxglove.websocket.v1 as the SDK (0.30) names it now: the same messages, a new name.
@@ -123,3 +129,21 @@ class ProtocolClient:
         return self.wait_for(lambda: next(
             (m for m in self.json_ops if m.get("callId") == call and m["op"] in (
                 "serviceCallResponse", "serviceCallFailure")), None), 20, f"call {call}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    client = ProtocolClient(int((sys.argv[1:] if argv is None else argv)[0]))
+    client.wait_for(lambda: client.channels, 30, "channels")
+    for topic in client.channels:
+        client.subscribe(topic)
+    try:
+        while True:
+            client.pump(1.0)
+    except ConnectionClosed:
+        pass
+    print(sum(len(m) for m in client.messages.values()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

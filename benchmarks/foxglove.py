@@ -1,0 +1,109 @@
+"""What a connected Foxglove client costs the recorded lockstep run, per step.
+
+Three runs per round, interleaved (the machine's speed drifts): the runner alone; the runner
+with its in-process bridge (``--foxglove``, fed from the plant's tap) and one client subscribed
+to every channel; the runner with a standalone ``foxglove-bridge`` process (a best-effort DDS
+reader of the per-step topics) and one client. The client is a process of its own, as Foxglove
+would be. Ratios are each round's against its own run without a bridge; the medians are
+reported (goal: at most 1.10).
+
+``python -m benchmarks.foxglove --seconds 10 --rounds 3`` runs it alone; ``make bench`` runs it
+as part of benchmarks.run.
+"""
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+import numpy as np
+from ament_index_python.packages import get_package_prefix
+
+from experiment_runner.experiment import Experiment
+from experiment_runner.foxglove_bridge import free_port
+from experiment_runner.graph import RunOptions, run_experiment
+from experiment_runner.processes import DomainLease, graph_environment, with_own_prefix
+
+
+def _client(port: int) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "experiment_runner.foxglove_client",
+                             str(port)], stdout=subprocess.PIPE, text=True)
+
+
+def _stop(process: subprocess.Popen) -> str:
+    process.send_signal(signal.SIGINT)
+    try:
+        out, _ = process.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    return out or ""
+
+
+def _run_us(e: Experiment, bag: Path, **options) -> float:
+    return run_experiment(e, bag, options=RunOptions(show_progress=False, **options)
+                          ).step_cost_s * 1e6
+
+
+def in_process_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
+    port = free_port()
+    client = _client(port)
+    try:
+        cost = _run_us(e, work, foxglove_port=port)
+    finally:
+        received = client.communicate(timeout=30)[0]  # ends when the runner's server goes
+    return cost, int(received.strip() or 0)
+
+
+def standalone_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
+    with DomainLease() as lease:
+        domain = lease.domain_id
+    port = free_port()
+    with_own_prefix(os.environ)
+    executable = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner"
+    bridge = subprocess.Popen([str(executable / "foxglove_bridge"), "--port", str(port)],
+                              env=graph_environment(domain))
+    client = _client(port)
+    try:
+        cost = _run_us(e, work, domain_id=domain)
+    finally:
+        _stop(bridge)
+        received = client.communicate(timeout=30)[0]
+    return cost, int(received.strip() or 0)
+
+
+def bench(e: Experiment, work: Path, rounds: int) -> dict:
+    """The runner's cost per step without a bridge and with a client on either bridge."""
+    rows = []
+    for r in range(rounds):
+        print(f"foxglove round {r + 1}/{rounds}: without, in-process, standalone bridge ...",
+              flush=True)
+        without = _run_us(e, work / f"fox_none{r}")
+        in_process, in_process_messages = in_process_bridge_us(e, work / f"fox_in{r}")
+        standalone, standalone_messages = standalone_bridge_us(e, work / f"fox_alone{r}")
+        rows.append({"without_us": without, "in_process_us": in_process,
+                     "standalone_us": standalone, "in_process_ratio": in_process / without,
+                     "standalone_ratio": standalone / without,
+                     "client_messages": {"in_process": in_process_messages,
+                                         "standalone": standalone_messages}})
+    return {"rounds": rows, **{key: float(np.median([row[key] for row in rows])) for key in (
+        "without_us", "in_process_us", "standalone_us", "in_process_ratio",
+        "standalone_ratio")}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="benchmarks.foxglove", description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
+    p.add_argument("--rounds", type=int, default=3)
+    args = p.parse_args(argv)
+    from benchmarks.run import experiment  # (benchmarks.run imports this module)
+    with TemporaryDirectory() as tmp:
+        print(json.dumps(bench(experiment(args.seconds), Path(tmp), args.rounds), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
