@@ -277,6 +277,7 @@ class FoxgloveBridge:
                  subscriptions: dict[str, str] | None = None,
                  backlog: int = DEFAULT_BACKLOG) -> None:
         self.sdk_context = foxglove.Context()
+        self._calls, self._calls_in_flight = threading.Condition(), 0
         self._log = {}
         for topic, type_name in topics.items():
             channel = foxglove.Channel(topic, message_encoding="cdr",
@@ -318,7 +319,14 @@ class FoxgloveBridge:
 
     def _service_handler(self, name: str):
         def handle(request: foxglove.ServiceRequest) -> bytes:
-            return self.gateway.call_service(name, request.payload)
+            with self._calls:
+                self._calls_in_flight += 1
+            try:
+                return self.gateway.call_service(name, request.payload)
+            finally:
+                with self._calls:
+                    self._calls_in_flight -= 1
+                    self._calls.notify_all()
         return handle
 
     @property
@@ -326,6 +334,10 @@ class FoxgloveBridge:
         return self.server.port
 
     def close(self) -> None:
+        """Once the service calls under way are answered: an emergency stop ends a runner's
+        run, and its caller should still hear that it worked."""
+        with self._calls:
+            self._calls.wait_for(lambda: self._calls_in_flight == 0, REQUEST_TIMEOUT_S)
         self.server.stop()
         if self.gateway is not None:
             self.gateway.close()
