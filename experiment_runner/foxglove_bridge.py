@@ -36,6 +36,7 @@ from collections.abc import Callable
 import foxglove
 import rclpy
 from foxglove.websocket import Capability
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -126,6 +127,8 @@ class GraphGateway:
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
+
+    def start(self) -> None:
         self._thread.start()
 
     def _spin(self) -> None:
@@ -287,7 +290,7 @@ class FoxgloveBridge:
         self.gateway = None
         options = {}
         if context is not None:
-            self.gateway = GraphGateway(context, subscriptions or {}, self.relay)
+            self.gateway = GraphGateway(context, subscriptions or {}, self._from_graph)
             options = {"capabilities": [Capability.Parameters, Capability.Services],
                        "server_listener": _Listener(self),
                        "services": [foxglove.Service(name, schema=service_schema(type_name),
@@ -297,6 +300,20 @@ class FoxgloveBridge:
             name="servo-emulator", host=host, port=port, supported_encodings=["cdr"],
             context=self.sdk_context, message_backlog_size=backlog, **options)
         self._reports = 0
+        if self.gateway is not None:
+            self.gateway.start()
+
+    def _from_graph(self, topic: str, cdr: bytes, log_time_ns: int) -> None:
+        """A message the gateway received: relayed, and a parameter event also pushed to the
+        clients watching those parameters (a change made with ``ros2 param set`` included)."""
+        self.relay(topic, cdr, log_time_ns)
+        if topic == PARAMETER_EVENTS_TOPIC:
+            event = deserialize_message(cdr, ParameterEvent)
+            values = [foxglove_parameter(f"{event.node}.{p.name}",
+                                         parameter_value_to_python(p.value))
+                      for p in (*event.new_parameters, *event.changed_parameters)]
+            if values:
+                self.server.publish_parameter_values(values)
 
     def relay(self, topic: str, cdr: bytes, log_time_ns: int) -> None:
         log = self._log.get(topic)

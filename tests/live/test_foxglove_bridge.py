@@ -103,7 +103,10 @@ def test_runner_bridge_relays_tunes_the_gain_and_stops_the_platform(tmp_path):
         everything = client.get_parameters([])
         assert everything[PK1V] == experiment.controller_config().pk1v
         assert "/platform_sim.loop.period_s" in everything
+        client.send("subscribeParameterUpdates", parameterNames=[PK1V])
         assert client.set_parameters({PK1V: 1200}) == {PK1V: 1200.0}
+        update = client.reply("parameterValues", id=None)  # pushed from the node's parameter event
+        assert update["parameters"] == [{"name": PK1V, "value": 1200.0, "type": "float64"}]
         assert client.get_parameters([PK1V]) == {PK1V: 1200.0}
         refused = client.set_parameters({PK1V: -5.0})
         assert refused == {PK1V: 1200.0}  # the node's value, unchanged
