@@ -44,12 +44,12 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.utilities import remove_ros_args
 
-from experiment_runner import recorder
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC
 from experiment_runner.bag.schemas import SCHEMA_ENCODING, interface_file, message_definition
 from experiment_runner.player_node import message_class
 from experiment_runner.processes import GraphError
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
+from experiment_runner.recorder import type_name as ros_type_name
 from platform_sim import contract
 
 PER_STEP_TOPICS = {contract.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
@@ -91,10 +91,20 @@ def service_schema(type_name: str) -> foxglove.ServiceSchema:
                                         schema=_ros2msg(f"{type_name}_Response", response)))
 
 
-def log_time_of(topic: str, cdr: bytes) -> int:
-    """The log time a bag of this project gives the message: its leading stamp (a step's
-    simulated time for the per-step topics), 0 for the latched topics."""
-    return 0 if topic in LATCHED_TOPICS else leading_stamp_ns(cdr)
+_STAMPS = ("std_msgs/Header", "Header", "builtin_interfaces/Time")
+
+
+def log_time_function(topic: str, type_name: str) -> Callable[[bytes], int]:
+    """How to give a message the log time a bag of this project gives it: 0 for the latched
+    topics, else the stamp it starts with (a step's simulated time for the per-step topics);
+    a message of a type without a leading stamp gets the wall time it arrived."""
+    if topic in LATCHED_TOPICS:
+        return lambda cdr: 0
+    fields = (line.split("#")[0].split() for line in message_definition(type_name).splitlines())
+    first = next((f[0] for f in fields if f and "=" not in "".join(f)), None)  # not a constant
+    if first in _STAMPS:
+        return leading_stamp_ns
+    return lambda cdr: time.time_ns()
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -102,6 +112,11 @@ def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket() as s:
         s.bind((host, 0))
         return s.getsockname()[1]
+
+
+def _relaying(relay: Relay, topic: str, type_name: str) -> Callable[[bytes], None]:
+    log_time = log_time_function(topic, type_name)
+    return lambda cdr: relay(topic, cdr, log_time(cdr))
 
 
 class GraphGateway:
@@ -116,10 +131,8 @@ class GraphGateway:
         for topic, type_name in subscriptions.items():
             qos = (BEST_EFFORT_QOS if topic in PER_STEP_TOPICS else
                    LATCHED_QOS if topic in LATCHED_TOPICS else EVENT_QOS)
-            self.node.create_subscription(
-                message_class(type_name), topic,
-                lambda cdr, topic=topic: relay(topic, cdr, log_time_of(topic, cdr)),
-                qos, raw=True)
+            self.node.create_subscription(message_class(type_name), topic,
+                                          _relaying(relay, topic, type_name), qos, raw=True)
         self._clients = {name: self.node.create_client(message_class(type_name), name)
                          for name, type_name in SERVICES.items()}
         self._parameter_clients: dict[str, AsyncParameterClient] = {}
@@ -387,7 +400,7 @@ def in_process(port: int | None, context: rclpy.Context):
 
 def for_player(player, port: int) -> FoxgloveBridge:
     """The bridge of a bag player: its topics as the bag types them, fed as it publishes."""
-    topics = {topic: recorder.type_name(publisher.msg_type)
+    topics = {topic: ros_type_name(publisher.msg_type)
               for topic, publisher in player.publishers_by_topic.items()}
     if player.clock_publisher is not None:
         topics[contract.CLOCK_TOPIC] = PER_STEP_TOPICS[contract.CLOCK_TOPIC]

@@ -5,15 +5,19 @@ import os
 import signal
 import subprocess
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from ament_index_python.packages import get_package_prefix
+from builtin_interfaces.msg import Time
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
+from rcl_interfaces.msg import Log
 from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from experiment_runner.bag.reader import iter_messages, load_run
@@ -24,6 +28,7 @@ from experiment_runner.foxglove_bridge import (
     PER_STEP_TOPICS,
     foxglove_parameter,
     free_port,
+    log_time_function,
     service_schema,
     split_parameter_name,
 )
@@ -34,7 +39,7 @@ from experiment_runner.player_node import raw_messages
 from experiment_runner.processes import DomainLease, graph_environment
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC
 from experiment_runner.testing import payload_digests
-from platform_sim import contract
+from platform_sim import contract, messages
 
 LIB = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner"
 PK1V = "/pdf_controller.pk1v"
@@ -68,6 +73,21 @@ def test_service_schemas_are_the_srv_halves():
     assert schema.request.schema.data.decode().startswith("bool data")
     assert schema.response.schema.data.decode().startswith("bool success")
     assert service_schema("std_srvs/srv/Trigger").request.schema.data == b""
+
+
+def test_log_times_are_the_bags_stamps_or_the_arrival():
+    state = messages.encode_state(contract.PlatformMeasurement(
+        7_000_000, np.zeros(8), np.zeros(8), np.zeros(2)))
+    assert log_time_function(contract.STATE_TOPIC, "sensor_msgs/msg/JointState")(state) == \
+        7_000_000
+    log = serialize_message(Log(stamp=Time(sec=3, nanosec=5), msg="constants come first"))
+    assert log_time_function("/rosout", "rcl_interfaces/msg/Log")(log) == 3_000_000_005
+    assert log_time_function(contract.TRAJECTORY_TOPIC,
+                             "trajectory_msgs/msg/JointTrajectory")(b"") == 0  # as latched
+    before = time.time_ns()
+    chatter = serialize_message(String(data="no stamp"))
+    assert before <= log_time_function("/chatter", "std_msgs/msg/String")(chatter) <= \
+        time.time_ns()
 
 
 # -- in the runner: advertise, relay, tune, stop ---------------------------------------------
