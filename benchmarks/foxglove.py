@@ -5,7 +5,9 @@ with its in-process bridge (``--foxglove``, fed from the plant's tap) and one cl
 to every channel; the runner with a standalone ``foxglove-bridge`` process (a best-effort DDS
 reader of the per-step topics) and one client. The client is a process of its own, as Foxglove
 would be. Ratios are each round's against its own run without a bridge; the medians are
-reported (goal: at most 1.10).
+reported (goal: at most 1.10). Beside them, the bridge's own work per step (the three relays
+the plant's tap makes) with and without a client: the part of the ratio the noise of a loaded
+host cannot hide.
 
 ``python -m benchmarks.foxglove --seconds 10 --rounds 3`` runs it alone; ``make bench`` runs it
 as part of benchmarks.run.
@@ -16,6 +18,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
@@ -23,9 +26,11 @@ import numpy as np
 from ament_index_python.packages import get_package_prefix
 
 from experiment_runner.experiment import Experiment
-from experiment_runner.foxglove_bridge import free_port
+from experiment_runner.foxglove_bridge import PER_STEP_TOPICS, FoxgloveBridge, free_port
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import DomainLease, graph_environment, with_own_prefix
+from platform_sim import contract, messages
+from platform_sim.contract import PlatformMeasurement
 
 
 def _client(port: int) -> subprocess.Popen:
@@ -75,6 +80,34 @@ def standalone_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
     return cost, int(received.strip() or 0)
 
 
+def relay_us_per_step(steps: int = 20_000) -> dict:
+    """The bridge's own work per step (three relays) with one client subscribed to every
+    channel, and without a client: what the tap adds to the plant's process, free of the
+    graph's noise."""
+    m = PlatformMeasurement(0, [0.0] * 8, [0.0] * 8, [0.0, 0.0])
+    step = ((contract.CLOCK_TOPIC, messages.clock_cdr(0)),
+            (contract.STATE_TOPIC, messages.encode_state(m)),
+            (contract.COMMAND_TOPIC, messages.encode_command(0, [0.0, 0.0])))
+    port = free_port()
+    bridge = FoxgloveBridge(PER_STEP_TOPICS, port)
+    try:
+        def timed() -> float:
+            relay = bridge.relay
+            start = time.perf_counter()
+            for k in range(steps):
+                for topic, cdr in step:
+                    relay(topic, cdr, k * 1_000_000)
+            return (time.perf_counter() - start) / steps * 1e6
+        alone = timed()
+        client = _client(port)
+        time.sleep(3)  # connected and subscribed
+        connected = timed()
+    finally:
+        bridge.close()
+        client.communicate(timeout=30)
+    return {"no_client_us": alone, "one_client_us": connected}
+
+
 def bench(e: Experiment, work: Path, rounds: int) -> dict:
     """The runner's cost per step without a bridge and with a client on either bridge."""
     rows = []
@@ -89,9 +122,9 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
                      "standalone_ratio": standalone / without,
                      "client_messages": {"in_process": in_process_messages,
                                          "standalone": standalone_messages}})
-    return {"rounds": rows, **{key: float(np.median([row[key] for row in rows])) for key in (
-        "without_us", "in_process_us", "standalone_us", "in_process_ratio",
-        "standalone_ratio")}}
+    medians = {key: float(np.median([row[key] for row in rows])) for key in (
+        "without_us", "in_process_us", "standalone_us", "in_process_ratio", "standalone_ratio")}
+    return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians}
 
 
 def main(argv: list[str] | None = None) -> int:
