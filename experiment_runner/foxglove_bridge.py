@@ -65,6 +65,7 @@ SERVICES = {"/platform/servo_on": "std_srvs/srv/SetBool",
             "/platform/reset_alarm": "std_srvs/srv/Trigger"}
 DEFAULT_BACKLOG = 256  # messages per client (a quarter of a second of steps)
 REQUEST_TIMEOUT_S = 5.0
+ANSWER_GRACE_S = 0.5
 # A best-effort reader is never waited for by a writer; a short queue is all a live view needs.
 BEST_EFFORT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -294,6 +295,7 @@ class FoxgloveBridge:
                  backlog: int = DEFAULT_BACKLOG) -> None:
         self.sdk_context = foxglove.Context()
         self._calls, self._calls_in_flight = threading.Condition(), 0
+        self._last_answer = -ANSWER_GRACE_S
         self._log = {}
         for topic, type_name in topics.items():
             channel = foxglove.Channel(topic, message_encoding="cdr",
@@ -356,6 +358,7 @@ class FoxgloveBridge:
             finally:
                 with self._calls:
                     self._calls_in_flight -= 1
+                    self._last_answer = time.monotonic()
                     self._calls.notify_all()
         return handle
 
@@ -364,10 +367,14 @@ class FoxgloveBridge:
         return self.server.port
 
     def close(self) -> None:
-        """Once the service calls under way are answered: an emergency stop ends a runner's
-        run, and its caller should still hear that it worked."""
+        """Once the service calls under way are answered and the server had ANSWER_GRACE_S to
+        send the last answer (it sends after the handler returns, and stopping drops what is
+        not sent): an emergency stop ends a runner's run, and its caller should hear it worked."""
         with self._calls:
             self._calls.wait_for(lambda: self._calls_in_flight == 0, REQUEST_TIMEOUT_S)
+            wait = self._last_answer + ANSWER_GRACE_S - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
         self.server.stop()
         if self.gateway is not None:
             self.gateway.close()

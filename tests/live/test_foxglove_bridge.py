@@ -19,6 +19,7 @@ from rcl_interfaces.msg import Log
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from websockets.exceptions import ConnectionClosed
 
 from experiment_runner.bag.reader import iter_messages, load_run
 from experiment_runner.bag.schemas import message_definition
@@ -94,7 +95,7 @@ def test_log_times_are_the_bags_stamps_or_the_arrival():
 @pytest.mark.graph
 def test_runner_bridge_relays_tunes_the_gain_and_stops_the_platform(tmp_path):
     port = free_port()
-    experiment = cyclic(40)
+    experiment = cyclic(200)  # 80 s: longer than the test, which ends it by an e-stop
     experiment_file = tmp_path / "live.yaml"
     experiment_file.write_text(yaml.safe_dump(experiment.to_dict()))
     runner = subprocess.Popen(
@@ -141,6 +142,9 @@ def test_runner_bridge_relays_tunes_the_gain_and_stops_the_platform(tmp_path):
         assert response.success and "emergency stop" in response.message
         client.close()
         _, stderr = runner.communicate(timeout=60)
+    except (AssertionError, OSError, TimeoutError, ConnectionClosed) as exc:
+        runner.kill()
+        raise AssertionError(f"{exc!r}; the runner said: {runner.communicate()[1]}") from exc
     finally:
         runner.kill()
         runner.wait()
