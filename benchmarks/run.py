@@ -5,10 +5,11 @@
 recording; (c) the same experiment in-process, and one per-step message decoded in our layout
 and in a user's; (d) the recorder alone (the plant's tap into the ledger and the bag writer);
 (e) the analysis of a recorded 60 s bag, in its own process; the peak memory of every process,
-for a 60 s experiment; and (f) run-sweep's points per second on 1 and 2 local workers and their
-ratio (benchmarks/sweep_throughput.py). The machine's load drifts (other jobs, CPU frequency),
-so (a) and (b) are measured in interleaved rounds: each round's ratios compare neighbours in
-time, and the median over rounds is reported. Printed, and written to results/bench.json.
+for a 60 s experiment; (f) run-sweep's points per second on 1 and 2 local workers and their
+ratio (benchmarks/sweep_throughput.py); and (g) what a connected Foxglove client costs
+(benchmarks.foxglove). The machine's load drifts (other jobs, CPU frequency), so (a) and (b) are
+measured in interleaved rounds: each round's ratios compare neighbours in time, and the median
+over rounds is reported. Printed, and written to results/bench.json.
 """
 import argparse
 import json
@@ -162,6 +163,7 @@ def _median(values: list[float]) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from benchmarks import foxglove  # (it imports this module's experiment)
     p = argparse.ArgumentParser(prog="make bench", description=__doc__.split("\n")[0])
     p.add_argument("--results", default="results")
     p.add_argument("--seconds", type=float, default=20.0,
@@ -210,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         out["e_analysis"] = analysis(long_run.bag)
         print("(f) sweep throughput on 1 and 2 workers ...", flush=True)
         out["f_sweep"] = sweep_throughput.measure()
+        out["g_foxglove"] = foxglove.bench(e, work, args.rounds)
     step_s = e.period_s
     out["real_time_factors"] = {
         "graph": step_s / (out["b_graph_us"] * 1e-6),

@@ -74,6 +74,8 @@ def parser() -> argparse.ArgumentParser:
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of the run's nodes: SUBNET lets a "
                         "controller on another host in the same domain take part")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="serve the run live to Foxglove on ws://127.0.0.1:PORT")
     p.add_argument("--print-config", action="store_true",
                    help="print the complete configuration as JSON and exit")
     return p
@@ -100,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     output = Path(args.output)
     options = RunOptions(compression=args.compression, show_progress=not args.quiet,
-                         domain_id=args.domain, discovery_range=args.discovery_range)
+                         domain_id=args.domain, discovery_range=args.discovery_range,
+                         foxglove_port=args.foxglove)
     try:
         result = run_experiment(experiment, output / "bags" / experiment.name,
                                 output / "logs" / experiment.name, options)

@@ -13,6 +13,7 @@ node spinning in the test process, and stops every process by PID when the test 
 Messages a node publishes before the probe matched are lost (DDS); the plant re-sends its first
 state until it is answered, so a lockstep graph still starts whatever the order.
 """
+import hashlib
 import os
 import shlex
 import subprocess
@@ -27,6 +28,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from mcap.reader import make_reader
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import (
     GetParameters,
@@ -40,6 +42,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from experiment_runner.bag.reader import bag_files
 from experiment_runner.processes import (
     DomainLease,
     NodeProcess,
@@ -228,6 +231,8 @@ def run_experiment_runner(args: list[str], prefixes: tuple[Path, ...] = (),
         [*map(str, prefixes), *filter(None, [env.get("AMENT_PREFIX_PATH")])])
     return subprocess.run([str(Path(sys.prefix) / "bin" / "experiment-runner"), *args],
                           env=env, capture_output=True, text=True, timeout=timeout_s)
+
+
 def latest_status(diagnostics: list, node: str) -> dict[str, Any]:
     """The last /diagnostics status of ``node`` (a name prefix) received: its values by key,
     with ``_message`` and ``_level`` (an int) beside them; {} if none came yet."""
@@ -238,6 +243,16 @@ def latest_status(diagnostics: list, node: str) -> dict[str, Any]:
                 return {kv.key: kv.value for kv in s.values} | {"_message": s.message,
                                                                   "_level": level}
     return {}
+def payload_digests(bag: Path, topics: tuple[str, ...]) -> dict[str, str]:
+    """A SHA-256 per topic of every message's log time and CDR bytes, in the bag's order: two
+    bags with equal digests hold the same messages, byte for byte."""
+    digests = {t: hashlib.sha256() for t in topics}
+    for path in bag_files(bag):
+        with open(path, "rb") as f:
+            for _, channel, message in make_reader(f).iter_messages(topics=list(topics)):
+                digests[channel.topic].update(message.log_time.to_bytes(8, "little"))
+                digests[channel.topic].update(message.data)
+    return {t: d.hexdigest() for t, d in digests.items()}
 
 
 def pids_mentioning(text: str) -> list[int]:

@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_lockstep_graph import payload_digests
 
 from experiment_runner.bag.reader import iter_messages
 from experiment_runner.processes import (
@@ -24,7 +23,8 @@ from experiment_runner.processes import (
     graph_environment,
     resolve_executable,
 )
-from experiment_runner.testing import run_experiment_runner
+from experiment_runner.testing import payload_digests, run_experiment_runner
+from platform_sim import contract
 
 pytestmark = pytest.mark.graph
 
@@ -32,6 +32,7 @@ MOVE = ["--set", "plant.fidelity=analytical", "--set", "trajectory.amplitude_m=0
         "--set", "trajectory.cycle_period_s=0.4", "--set", "trajectory.cycles=1",
         "--set", "trajectory.settle_s=0.1"]
 UDP_ONLY = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+PER_STEP = (contract.CLOCK_TOPIC, contract.STATE_TOPIC, contract.COMMAND_TOPIC)
 
 
 def ip(*args: str) -> None:
@@ -96,4 +97,5 @@ def test_the_graph_split_across_two_hosts_records_the_one_host_bag(two_hosts, tm
                                          capture_output=True, text=True, check=True).stdout)
     over_link = sum(i["stats64"]["rx"]["bytes"] for i in received if i["ifname"] != "lo")
     assert over_link > steps * 48  # every command crossed the link (48 B of CDR each)
-    assert payload_digests(tmp_path / "two/bags/run") == payload_digests(tmp_path / "one/bags/run")
+    assert (payload_digests(tmp_path / "two/bags/run", PER_STEP)
+            == payload_digests(tmp_path / "one/bags/run", PER_STEP))
