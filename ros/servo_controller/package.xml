@@ -10,6 +10,7 @@
   <!-- What the package imports (tests/graph/test_package_manifests.py checks it); keys ending
        in -pip are PyPI packages with no Debian package, which the venv install provides. -->
   <exec_depend>platform_sim</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
