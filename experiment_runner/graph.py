@@ -43,7 +43,9 @@ from experiment_runner.processes import (
 )
 from experiment_runner.recorder import Recorder
 from platform_sim import contract
+from platform_sim.node_main import close_nodes
 from platform_sim.plant_node import PlantNode, StepTap
+from platform_sim.stopping import closing
 from servo_controller.trajectory_layout import trajectory_cdr
 
 HOST_PROCESS = "experiment_runner+platform_sim"  # the runner's process, hosting the plant
@@ -200,19 +202,15 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             done = recorder.complete_steps
             loop_wall_s = plant.loop_wall_s
         finally:
-            writer.close()
-            peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
-            peak_rss_mb[HOST_PROCESS] = memory_mb("VmHWM")
-            stop_all(processes)
-            # Destroy the runner's entities now, not when the collector gets to them: its
-            # latched reference and configuration, and a plant still re-sending its state,
-            # would reach the next run leasing this domain.
-            if executor is not None:
-                executor.shutdown()
-            for hosted in (plant, node):
-                if hosted is not None:
-                    hosted.destroy_node()
-            rclpy.try_shutdown(context=context)
+            with closing():  # a stop signal now takes effect once all is closed
+                writer.close()
+                peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
+                peak_rss_mb[HOST_PROCESS] = memory_mb("VmHWM")
+                stop_all(processes)
+                # Destroy the runner's entities now, not when the collector gets to them: its
+                # latched reference and configuration, and a plant still re-sending its
+                # state, would reach the next run leasing this domain.
+                close_nodes(executor, plant, node, context=context)
     if reason:
         raise GraphError(f"{experiment.name}: {reason} (bag closed with {done} steps: "
                          f"{bag_dir})")

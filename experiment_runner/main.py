@@ -15,7 +15,9 @@ bag is analysed, the figures are drawn into <results>/figures/, and <results>/re
 from scratch: those outputs and <results>/runs.json are removed first, nothing else is.
 
 Exit codes: 0 every experiment ran; 1 one failed (the run stops there; the report covers what
-ran and marks the failed one); 2 invalid arguments.
+ran and marks the failed one), or SIGINT or SIGTERM stopped the set (the running experiment's
+bag is closed and complete, runs.json says what ran, no report: ``build-report`` makes it);
+2 invalid arguments.
 """
 import argparse
 import dataclasses
@@ -29,6 +31,7 @@ from experiment_runner import paper
 from experiment_runner.analyse_cli import RUNS_FILE, build_report, claims_summary
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import GraphError
+from platform_sim.stopping import stop_on_signals, stop_requested
 
 OWNED_DIRECTORIES = ("bags", "logs", "figures")
 OWNED_FILES = ("report.md", "metrics.json", RUNS_FILE)
@@ -100,7 +103,15 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    stop_on_signals()
+    try:
+        return _run(parser().parse_args(argv))
+    except KeyboardInterrupt:  # outside an experiment: cleaning up, or building the report
+        print("run-paper-experiments: interrupted", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         if any("=" not in item for item in args.set):
             raise ValueError("--set needs SETTING=VALUE")
@@ -129,8 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             result = run_experiment(recipe.experiment, results / "bags" / recipe.name,
                                     results / "logs" / recipe.name, options)
-        except GraphError as exc:
-            failure = str(exc)
+        except (GraphError, KeyboardInterrupt) as exc:  # interrupted in the loop or not
+            failure = str(exc) or f"{recipe.name}: interrupted"
             statuses[recipe.name] = {"status": f"FAILED: {failure}", "steps": steps}
             _write_runs(results, settings, args.budget, statuses)
             break
@@ -141,6 +152,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{index + 1}/{len(recipes)}] {recipe.name}: {result.steps} steps in "
               f"{result.wall_s:.1f} s", flush=True)
     _write_runs(results, settings, args.budget, statuses)
+    if stop_requested():
+        print(f"run-paper-experiments: {failure}; the bags so far are closed, "
+              f"`build-report --results {results}` reports them", file=sys.stderr)
+        return 1
     print(f"analysing {sum(s['status'] == 'completed' for s in statuses.values())} bags",
           flush=True)
     outcome = build_report(results)

@@ -16,7 +16,7 @@ one log time: in this project's bags, one control period (clock, state, command)
 be a second clock). As with ``ros2 bag play``, a subscriber slower than the replay loses
 what overflows the recorded history depth: replay slower, step, or raise ``--depth``. Any ROS
 tool (rqt, PlotJuggler, Foxglove's bridge, ``ros2 topic echo``)
-can watch an experiment again this way. Ctrl-C (SIGINT) stops cleanly.
+can watch an experiment again this way. Ctrl-C (SIGINT) or SIGTERM stops cleanly, exit 0.
 
 Reads closed MCAP files, compressed or not, split or not; a bag whose recorder was killed
 needs ``repair-bag`` first.
@@ -43,6 +43,8 @@ from std_srvs.srv import Trigger
 
 from experiment_runner.bag.reader import bag_files, mcap_overview
 from platform_sim import contract
+from platform_sim.node_main import close_nodes
+from platform_sim.stopping import stop_on_signals
 
 RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE,
                "best_effort": ReliabilityPolicy.BEST_EFFORT}
@@ -193,17 +195,18 @@ def main(argv: list[str] | None = None) -> int:
         print("bag-player: invalid arguments: --rate and --depth must be positive",
               file=sys.stderr)
         return 2
-    rclpy.init(args=argv)
+    stop_on_signals()
+    player = executor = None
     try:
-        player = BagPlayer(args.bag, args.topics, publish_clock=not args.no_clock,
-                           depth=args.depth)
-    except (OSError, ValueError) as exc:
-        print(f"bag-player: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    executor = SingleThreadedExecutor()
-    executor.add_node(player)
-    try:
+        rclpy.init(args=argv)
+        executor = SingleThreadedExecutor()
+        try:
+            player = BagPlayer(args.bag, args.topics, publish_clock=not args.no_clock,
+                               depth=args.depth)
+        except (OSError, ValueError) as exc:
+            print(f"bag-player: {exc}", file=sys.stderr)
+            return 1
+        executor.add_node(player)
         _spin_until(executor, time.monotonic() + args.delay)
         if args.step:
             player.serve_steps()
@@ -215,9 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
-        player.destroy_node()
-        rclpy.try_shutdown()
+        close_nodes(executor, player)
     return 0
 
 

@@ -10,8 +10,9 @@ Examples::
         --set external_executable=my_controller --output results/try
     experiment-runner --repeat results/try/bags/cyclic --output results/again
 
-Exit codes: 0 the run completed; 1 the run failed (the reason is printed, the bag is closed and
-complete up to the failure); 2 the configuration is invalid (nothing was started).
+Exit codes: 0 the run completed; 1 the run failed or was stopped by SIGINT or SIGTERM (the
+reason is printed, the bag is closed and complete up to that step); 2 the configuration is
+invalid (nothing was started).
 """
 import argparse
 import json
@@ -24,6 +25,7 @@ from experiment_runner.bag.reader import CONFIGURATION_TOPIC, iter_messages
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import GraphError
+from platform_sim.stopping import stop_on_signals
 
 
 def _assign(data: dict, dotted: str, text: str) -> None:
@@ -79,6 +81,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    stop_on_signals()
     argv = sys.argv[1:] if argv is None else argv
     if "--ros-args" in argv:
         argv = argv[:argv.index("--ros-args")]
@@ -101,6 +104,10 @@ def main(argv: list[str] | None = None) -> int:
                                 output / "logs" / experiment.name, options)
     except GraphError as exc:
         print(f"experiment-runner: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:  # while the graph started or closed; in the loop, a GraphError
+        print(f"experiment-runner: {experiment.name}: interrupted (the bag, if begun, is "
+              f"closed: {output / 'bags' / experiment.name})", file=sys.stderr)
         return 1
     print(f"{experiment.name}: {result.steps} steps in {result.wall_s:.1f} s -> {result.bag}")
     return 0

@@ -30,6 +30,7 @@ from experiment_runner.bag.schemas import (
     message_definition,
     type_description_hash,
 )
+from platform_sim.stopping import closing
 
 ROS_DISTRO = "jazzy"
 METADATA_VERSION = 9
@@ -378,18 +379,19 @@ class BagWriter:
         completed like repair_bag does, with the unflushed messages written again (the torn
         file is kept as *.truncated). Nothing written is lost.
         """
-        if self._write_interrupted:
-            self._write_interrupted = False
-            file, self._file = self._file, None
-            from experiment_runner.bag.repair import complete_interrupted_bag  # builds on us
-            if file is not None:  # None: cut short between two files of a split
-                file.abandon()
-            complete_interrupted_bag(self.folder, self._topics, file)
-            return
-        if self._file is None:
-            return
-        self._finish_file()
-        write_metadata_yaml(self.folder, self._metadata(), fsync=self._fsync)
+        with closing():  # a second stop signal must not leave the bag half-closed
+            if self._write_interrupted:
+                self._write_interrupted = False
+                file, self._file = self._file, None
+                from experiment_runner.bag.repair import complete_interrupted_bag  # builds on us
+                if file is not None:  # None: cut short between two files of a split
+                    file.abandon()
+                complete_interrupted_bag(self.folder, self._topics, file)
+                return
+            if self._file is None:
+                return
+            self._finish_file()
+            write_metadata_yaml(self.folder, self._metadata(), fsync=self._fsync)
 
     @property
     def message_counts(self) -> dict[str, int]:
