@@ -170,6 +170,13 @@ def _end_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
 
 
+def ignore_sigint() -> None:
+    """In the child before exec: SIGINT ignored, as a job started in the background by a
+    script (``cmd &``, nohup) inherits it. Tests start every executable so, to prove that each
+    installs its own handler (platform_sim.stopping)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _signal_group(pid: int, sig: int) -> None:
     try:
         os.killpg(pid, sig)
@@ -178,9 +185,10 @@ def _signal_group(pid: int, sig: int) -> None:
 
 
 def start_node(name: str, package: str, executable: str, env: dict[str, str], log_dir: Path,
-               params_file: Path | None = None, extra_args: list[str] | None = None
-               ) -> NodeProcess:
-    """Start ``ros2 run <package> <executable>`` equivalently, in a process group of its own."""
+               params_file: Path | None = None, extra_args: list[str] | None = None,
+               sigint: int | None = None) -> NodeProcess:
+    """Start ``ros2 run <package> <executable>`` equivalently, in a process group of its own;
+    ``sigint`` (signal.SIG_IGN or SIG_DFL): the SIGINT disposition it inherits, not ours."""
     path = resolve_executable(package, executable)
     args = [str(path), *(extra_args or [])]
     if params_file is not None:
@@ -190,7 +198,8 @@ def start_node(name: str, package: str, executable: str, env: dict[str, str], lo
     log = open(log_path, "wb")
     popen = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, start_new_session=True,
-                             preexec_fn=_end_with_parent)
+                             preexec_fn=_end_with_parent if sigint is None else
+                             lambda: (_end_with_parent(), signal.signal(signal.SIGINT, sigint)))
     return NodeProcess(name, popen, log_path, log)
 
 

@@ -1,8 +1,10 @@
 """A pytest harness for topic-level tests against the real nodes (installed as a pytest plugin).
 
 The ``ros_graph`` fixture leases a private ROS domain with localhost-only discovery, starts the
-executables you ask for as separate processes (resolved as ``ros2 run`` does), hands you a probe
-node spinning in the test process, and stops every process by PID when the test ends::
+executables you ask for as separate processes (resolved as ``ros2 run`` does) with SIGINT
+ignored, as a job started in the background by a script inherits it (each executable must stop
+on SIGINT all the same), hands you a probe node spinning in the test process, and stops every
+process by PID when the test ends::
 
     def test_plant_moves(ros_graph):
         states = ros_graph.subscribe(contract.STATE_TOPIC, JointState)
@@ -14,6 +16,7 @@ Messages a node publishes before the probe matched are lost (DDS); the plant re-
 state until it is answered, so a lockstep graph still starts whatever the order.
 """
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -62,6 +65,9 @@ class GraphHarness:
         self._spinner = threading.Thread(target=self._spin, daemon=True)
         self._spinner.start()
         self.processes: list[NodeProcess] = []
+        # SIGINT as a child inherits it: ignored, as in a script's background job; SIG_DFL
+        # as from a terminal
+        self.child_sigint = signal.SIG_IGN
         self._keep: list[Any] = []
 
     def _spin(self) -> None:
@@ -72,13 +78,14 @@ class GraphHarness:
 
     # -- processes -------------------------------------------------------------------------
     def start(self, name: str, package: str, executable: str,
-              parameters: dict[str, Any] | None = None) -> NodeProcess:
+              parameters: dict[str, Any] | None = None,
+              arguments: list[str] | None = None) -> NodeProcess:
         params_file = None
         if parameters:
             params_file = write_parameters_file(self.work_dir / f"{name}.params.yaml",
                                                 parameters)
         process = start_node(name, package, executable, self.env, self.work_dir / "logs",
-                             params_file)
+                             params_file, arguments, self.child_sigint)
         self.processes.append(process)
         return process
 

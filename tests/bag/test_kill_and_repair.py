@@ -31,6 +31,7 @@ from experiment_runner.bag import (
 from experiment_runner.bag.reader import is_complete
 from experiment_runner.bag.repair import main as repair_main
 from experiment_runner.bag.writer import DEFAULT_FLUSH_EVERY_MESSAGES, Topic, qos_profiles
+from experiment_runner.processes import ignore_sigint
 from platform_sim import contract
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
@@ -40,23 +41,30 @@ TOPICS = [(contract.STATE_TOPIC, "sensor_msgs/msg/JointState"),
           (contract.CLOCK_TOPIC, "rosgraph_msgs/msg/Clock")]
 
 # Writes 3 messages per 1 ms step with the default flush bound until stopped, publishing
-# after each write how many writes have returned.
+# after each write how many writes have returned. It stops on signals as every executable of
+# the project does (platform_sim.stopping), and is started with SIGINT ignored, as a job
+# started in the background by a script inherits it.
 CHILD = """
 import mmap, struct, sys, time
 from experiment_runner.bag import BagWriter
+from platform_sim.stopping import stop_on_signals
+stop_on_signals()
 folder, counter_file, payload_dir, max_file_bytes = sys.argv[1:5]
 topics = {topics!r}
 payloads = [open(f"{{payload_dir}}/{{i}}", "rb").read() for i in range(3)]
 with open(counter_file, "r+b") as f:
     counter = mmap.mmap(f.fileno(), 8)
-with BagWriter(folder, max_file_bytes=int(max_file_bytes)) as bag:
-    channels = [bag.add_topic(name, type_name) for name, type_name in topics]
-    deadline = time.monotonic() + 60
-    i = 0
-    while time.monotonic() < deadline:
-        bag.write(channels[i % 3], payloads[i % 3], (i // 3) * {step})
-        i += 1
-        struct.pack_into("<Q", counter, 0, i)
+try:
+    with BagWriter(folder, max_file_bytes=int(max_file_bytes)) as bag:
+        channels = [bag.add_topic(name, type_name) for name, type_name in topics]
+        deadline = time.monotonic() + 60
+        i = 0
+        while time.monotonic() < deadline:
+            bag.write(channels[i % 3], payloads[i % 3], (i // 3) * {step})
+            i += 1
+            struct.pack_into("<Q", counter, 0, i)
+except KeyboardInterrupt:
+    pass
 """
 ROOT = Path(__file__).parents[2]
 
@@ -108,7 +116,8 @@ def stop_writer_after(tmp_path: Path, writes: int, stop_signal: int) -> tuple[Pa
     child = subprocess.Popen(
         [sys.executable, "-c", CHILD.format(topics=TOPICS, step=STEP_NS), str(folder),
          str(counter_file), str(payload_dir), "5000"],
-        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stderr=subprocess.DEVNULL)
+        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stderr=subprocess.PIPE,
+        preexec_fn=ignore_sigint)
     with open(counter_file, "r+b") as f:
         counter = mmap.mmap(f.fileno(), 8)
         deadline = time.monotonic() + 30
@@ -116,9 +125,10 @@ def stop_writer_after(tmp_path: Path, writes: int, stop_signal: int) -> tuple[Pa
             assert child.poll() is None, "writer died on its own"
             time.sleep(0.002)
         child.send_signal(stop_signal)
-        child.wait(30)
+        _, err = child.communicate(timeout=30)
         returned_writes = struct.unpack_from("<Q", counter)[0]
     assert returned_writes >= writes
+    assert b"Traceback" not in err and child.returncode in (0, -signal.SIGKILL), err.decode()
     return folder, returned_writes
 
 

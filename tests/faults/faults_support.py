@@ -8,6 +8,7 @@ from pathlib import Path
 from ament_index_python.packages import get_package_prefix
 
 from experiment_runner.bag.reader import iter_messages
+from experiment_runner.processes import ignore_sigint
 from experiment_runner.testing import pids_mentioning
 from platform_sim import contract
 
@@ -15,11 +16,13 @@ RUNNER = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner/
 
 
 def start_runner(out: Path, *settings: str, name: str = "fault") -> subprocess.Popen:
+    """The runner with SIGINT ignored, as a script's background job starts it."""
     args = [str(RUNNER), "--quiet", "--name", name, "--output", str(out)]
     for s in settings:
         args += ["--set", s]
     return subprocess.Popen(args, env=dict(os.environ), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=ignore_sigint)
 
 
 def node_pid(out: Path, params_file: str) -> int:
