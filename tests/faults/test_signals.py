@@ -80,7 +80,7 @@ def stop_and_check(process, sequence: list[int]) -> None:
     assert_clean(output)
 
 
-@pytest.mark.parametrize("sequence", SEQUENCES)
+@pytest.mark.parametrize("sequence", ["sigint twice", "sigterm"])
 def test_a_running_plant_stops_cleanly(ros_graph, inherited, sequence):
     ros_graph.child_sigint = inherited
     states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
@@ -134,7 +134,7 @@ def test_player_stops_cleanly(ros_graph, tmp_path):
         clocks.clear()
 
 
-@pytest.mark.parametrize("sequence", ["sigint twice", "sigterm"])
+@pytest.mark.parametrize("sequence", ["sigint then sigterm"])
 def test_runner_stops_cleanly_with_a_complete_bag(tmp_path, sequence):
     runner = start_runner(tmp_path, "plant.fidelity=analytical", "trajectory.duration_s=60")
     wait_until(lambda: recorded_steps(tmp_path) >= 300, 60, "300 recorded steps", runner)
