@@ -1,7 +1,8 @@
 """Stopping: one SIGINT (or SIGTERM) stops every executable cleanly, a second one cannot cut the
 closing short, and both work when the process inherited SIGINT ignored, as a job started in the
-background by a script does (every process here is started so). Cleanly: the documented exit
-code, no "Traceback" and no "Exception ignored" in the output, every bag closed and complete."""
+background by a script does (the nodes are also started with the default a terminal gives).
+Cleanly: the documented exit code, no "Traceback" and no "Exception ignored" in the output,
+every bag closed and complete."""
 import itertools
 import json
 import os
@@ -10,6 +11,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +23,7 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from experiment_runner.bag.reader import bag_info
+from experiment_runner.bag.reader import bag_info, iter_messages
 from experiment_runner.bag.writer import BagWriter
 from experiment_runner.processes import ignore_sigint
 from experiment_runner.trajectories import TrajectorySpec, sample
@@ -58,14 +60,16 @@ def assert_clean(output: str) -> None:
 
 
 def assert_bag_complete(bag: Path) -> None:
-    """Closed, and metadata.yaml counts exactly what the MCAP file holds."""
+    """Closed, and metadata.yaml and the MCAP summary count exactly the messages it holds."""
     info = bag_info(bag)
     assert info["complete"], info
     metadata = yaml.safe_load((bag / "metadata.yaml").read_text())[
         "rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in metadata["topics_with_message_count"]}
+    held = Counter(item.topic for item in iter_messages(bag))
     assert counts == {topic: entry["message_count"] for topic, entry in info["topics"].items()}
+    assert counts == {topic: held[topic] for topic in counts}
     assert counts[contract.STATE_TOPIC] > 0
 
 
