@@ -68,7 +68,7 @@ def start_as_launch_would(ros_graph, node: dict):
             entry = write_parameters_file(ros_graph.work_dir / f"{node['name']}.{i}.yaml", entry)
         ros_args += ["--params-file", str(entry)]
     return ros_graph.start(node["name"], node["package"], node["executable"],
-                           args=args + ros_args)
+                           arguments=args + ros_args)
 
 
 class OtherRecorder:
