@@ -67,8 +67,8 @@ class EmulatedMachine:
         self.model = (AnalyticalPlatform(platform) if fidelity == "analytical"
                       else HighFidelityPlatform(platform))
         self.integrator = PiecewiseExactIntegrator(
-            self.model.linear_plant, self.model.friction_step_factory,
-            drive.current_loop_time_constant_s, period_s, substeps, drive.computation_delay_s)
+            self.model.linear_plant, drive.current_loop_time_constant_s, period_s, substeps,
+            drive.computation_delay_s)
         self.substeps = substeps
         self.disturbances = disturbances
         self._substep_middles_s = (np.arange(substeps) + 0.5) * (period_s / substeps)

@@ -14,21 +14,22 @@ while it stays within the static capacity. Hence:
 - a load that changes sign is a kink of ``|load|``: the integrator steps to the last cell
   boundary before it, then through the cell that contains it with the old pattern plus a
   correction for the friction after the kink (``kink_integrals``).
-- a contact that stops, reverses or breaks away: the cell in which it happens is integrated
-  with friction as a held input, sized by a velocity-level implicit rule (the model's
-  ``friction_step_factory``): the friction that brings the sliding velocities to zero at the
-  cell's end, through the friction-free discretised map, if it lies within the static
-  capacity (the contact sticks, exactly); otherwise the sliding capacity, from the loads at
-  the cell's middle. Events are so located to a cell.
+- a contact that stops, reverses or breaks away: the cell in which it happens is followed
+  exactly. Within it the state is the pattern's Taylor series in time (``taylor_terms``
+  terms, to rounding), the first sign change of a sliding velocity, a stick slack or a load
+  is root-found on that series, the state is taken there, and the pattern after the event
+  (stuck if the holding force is within the static capacity, else sliding the other way; a
+  breakaway slides the way the holding force gave up) runs on to the next event or the
+  cell's end. Events are so located to rounding.
 
 A period is cut into ``substeps`` equal substeps, and the one containing the command switch at
 ``delay_s`` is cut there, so that within each piece the command is constant. The substep
-length only bounds the cells (event location) and how finely held disturbances are sampled.
+length only bounds the cells and how finely held disturbances are sampled.
 """
 import ctypes
 import glob
+import math
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,15 +70,6 @@ def _expm(matrix: np.ndarray) -> np.ndarray:
     finally:
         for setter, count in zip(_BLAS_THREAD_SETTERS, previous, strict=True):
             setter(count)
-
-
-FrictionStep = Callable[[list, list, list], tuple[list, list]]
-"""``(sliding_end, loads_mid, stuck) -> (friction, stuck)``: the held rule of an event cell.
-
-``sliding_end``: the contacts' sliding velocities at the end of the cell without friction;
-``loads_mid``: the friction loads at its middle; ``stuck``: per contact, whether it stuck in the
-previous cell (for the breakaway level). Lists of floats and bools: the laws are a handful of
-scalar operations, cheaper in Python than in numpy."""
 
 
 @dataclass(frozen=True)
@@ -184,16 +176,115 @@ def kink_integrals(start: float, start_rate: float, end: float, end_rate: float,
     return i1, i2, i3
 
 
-@dataclass(frozen=True)
+MAX_EVENTS_PER_CELL = 64
+"""A cell with more friction events than this is a pattern that does not settle (a bug)."""
+
+TAYLOR_REMAINDER = 1e-18
+"""The event cells' Taylor series stop where ``(rho t)^K / K!``, rho the pattern's spectral
+radius, t the cell, falls below this: far below the rounding of the sums."""
+
+
+NEGLIGIBLE_TERM = 1e-13
+"""A signal's Taylor term this much below its largest one over the span is rounding."""
+
+
+def taylor_terms(spectral_radius_times_span: float) -> int:
+    """The number of terms K + 1 of an exponential's series whose remainder is negligible."""
+    x, term, k = spectral_radius_times_span, 1.0, 0
+    while term > TAYLOR_REMAINDER or k < 4:
+        k += 1
+        term *= x / k
+    return k + 1
+
+
+def first_root(coefficients: list, sign: float, span: float, horizon: float) -> float | None:
+    """The time in ``[0, span]`` at which ``sign g``, ``g(t) = sum_k c_k t^k``, leaves > 0.
+
+    Leading terms below ``NEGLIGIBLE_TERM`` of the largest (``c_k horizon^k``, horizon the
+    pattern's time scale) are rounding (a signal that an event just brought to zero) and are
+    divided out: the sign just after 0 is that of the first term that counts. 0 if that sign
+    is wrong (the pattern is broken at the start); None if ``sign g > 0`` just after 0 and at
+    ``span``; else safeguarded Newton on the bracket, to rounding.
+    """
+    sizes = [abs(c) * horizon ** k for k, c in enumerate(coefficients)]
+    largest = max(sizes)
+    if not largest > 0.0:  # zero throughout, or not finite (the machine faults on the state)
+        return None
+    first = next(k for k, size in enumerate(sizes) if size > NEGLIGIBLE_TERM * largest)
+    coefficients = coefficients[first:]
+
+    def value_and_slope(t: float) -> tuple[float, float]:
+        value = slope = 0.0
+        for c in reversed(coefficients):
+            slope = slope * t + value
+            value = value * t + c
+        return sign * value, sign * slope
+
+    low, high = 0.0, span
+    at_low = value_and_slope(low)[0]
+    if at_low < 0.0:
+        return 0.0
+    at_high = value_and_slope(high)[0]
+    if at_high > 0.0:
+        return None
+    t = at_low / (at_low - at_high) * span
+    for _ in range(100):
+        value, slope = value_and_slope(t)
+        if value > 0.0:
+            low = t
+        else:
+            high = t
+            if value == 0.0:
+                break
+        step = value / slope if slope != 0.0 else math.inf
+        newton = t - step
+        t = newton if low < newton < high else 0.5 * (low + high)
+        if high - low <= 4e-16 * span or abs(step) <= 1e-16 * span:
+            break
+    return t
+
+
+def dip_root(coefficients: list, sign: float, span: float, horizon: float) -> float | None:
+    """Where ``sign g`` reaches zero in a dip inside ``[0, span]`` though positive at both ends
+    (a sliding velocity that touches zero: a stop), else None; g as in ``first_root``."""
+    slope = [k * c for k, c in enumerate(coefficients)][1:]
+    at_end = sign * sum(c * span ** k for k, c in enumerate(slope))
+    if not (sign * slope[0] < 0.0 and at_end > 0.0):
+        return None
+    bottom = first_root(slope, -sign, span, horizon)
+    if bottom is None or sign * sum(c * bottom ** k for k, c in enumerate(coefficients)) > 0.0:
+        return None
+    return first_root(coefficients, sign, bottom, horizon)
+
+
+GUARD_REACH = 2.0
+"""A contact signal (sliding velocity, stick slack) that could dip through zero and back within
+a cell must be followed through the cell's events. With a rate monotone over the cell it cannot
+if both ends are at least the rate times the cell (its reach) away from zero; this is twice
+that, a margin for rates that are not monotone."""
+
+
+@dataclass
 class Pattern:
-    """The exact maps of one friction pattern and its kink corrections.
+    """The exact maps of one friction pattern, its kink corrections and its time series.
 
     ``maps[length][k - 1]``: the map over k cells of that piece length; ``kink[:, 3 l:3 l + 3]``:
-    the state and observation change per unit ``I_1, I_2, I_3`` when load l changes sign.
+    the state and observation change per unit ``I_1, I_2, I_3`` when load l changes sign;
+    ``generator``: ``X' = generator w``; ``observation``: ``observed = observation w``;
+    ``probes[length]``: the clearances of the pattern's contact signals (sliding velocities,
+    stick slacks) at the cell boundaries 0..cells of a piece (``GUARD_REACH``);
+    ``series`` (built at the pattern's first event): ``[X(t), observed(t)] = sum_k t^k
+    (series w)[k]``, the map's Taylor coefficients, accurate for t up to 1 / ``radius``
+    (the spectral radius of the pattern's state matrix).
     """
 
     maps: list[list[np.ndarray]]
     kink: np.ndarray
+    generator: np.ndarray
+    observation: np.ndarray
+    probes: list[np.ndarray]
+    series: np.ndarray | None = None
+    radius: float = 0.0
 
 
 class PiecewiseExactIntegrator:
@@ -222,10 +313,8 @@ class PiecewiseExactIntegrator:
     (``kink_integrals``), an error of order ``(omega c)^3`` of the kink's effect.
     """
 
-    def __init__(self, plant: LinearPlant, friction_step_factory: Callable, time_constant_s: float,
-                 period_s: float, substeps: int, delay_s: float, cells: int = 8):
-        """``friction_step_factory(G)`` returns the model's held rule (``FrictionStep``) for
-        the end-of-interval sliding velocity per unit held friction, ``G``."""
+    def __init__(self, plant: LinearPlant, time_constant_s: float, period_s: float, substeps: int,
+                 delay_s: float, cells: int = 8):
         if substeps < 1:
             raise ValueError(f"substeps: must be >= 1, got {substeps}")
         if cells < 1:
@@ -248,6 +337,9 @@ class PiecewiseExactIntegrator:
         self._sliding_rows = np.hstack([plant.sliding_velocity, np.zeros((ns, 2))])
         self._load_rows = np.hstack([plant.friction_load, np.zeros((nl, 2))])
         self._rates = slice(n + self.n_signed, n + self.n_signed + nl)
+        self._series_width = n + self.n_signed + nl  # [X, observed]
+        self._contact_signals = np.r_[0:ns, ns + nl:ns + nl + 2 * ns]
+        self._contact_signal_mask = np.isin(np.arange(self.n_signed), self._contact_signals)
         self.friction_active = bool(np.any(plant.friction_base)
                                     or np.any(plant.friction_load_gain))
         self._stuck_sets = {}  # per stuck set: the key prefix and the signs that matter
@@ -266,20 +358,9 @@ class PiecewiseExactIntegrator:
         self._piece_length_index = [self.lengths.index(round(length, 15))
                                     for length, _, _ in self.pieces]
         self._cell_s = [length / cells for length in self.lengths]
-        # Friction-free maps over k cells of each piece length, k = 1..cells (all of a piece
-        # without friction, one cell for the held rule), and what the held rule needs over a
-        # cell: the loads at its middle and the held friction's effect.
+        # Friction-free maps over k cells of each piece length, k = 1..cells.
         free = self._observation(a, self._inputs)
-        self._free, self._free_mid_loads, self._friction_effect, self._held_steps = [], [], [], []
-        for cell in self._cell_s:
-            self._free.append(self._maps(a, self._inputs, free, cell, cells))
-            mid = self._maps(a, self._inputs, free, cell / 2.0)[0]
-            self._free_mid_loads.append(mid[n + ns:n + ns + nl])
-            gamma_f = self._zoh_with(a, b_f, cell)
-            effect = np.vstack([gamma_f, free[:, :n] @ gamma_f])
-            effect[n + self.n_signed:] += self._load_rows @ b_f  # the rates see f too
-            self._friction_effect.append(effect)
-            self._held_steps.append(friction_step_factory(effect[n:n + ns]))
+        self._free = [self._maps(a, self._inputs, free, cell, cells) for cell in self._cell_s]
         self._patterns: dict[bytes, Pattern] = {}
         self.output = np.hstack([plant.output, np.zeros((plant.output.shape[0], 2))])
         self.work = np.zeros(self.n_work)
@@ -364,7 +445,22 @@ class PiecewiseExactIntegrator:
             kink = np.hstack([np.vstack([columns, observation[:, :n] @ columns])
                               for columns in (np.column_stack([d, a @ d, a @ a @ d])
                                               for d in jump.T)])
-            pattern = self._patterns[key] = Pattern(maps, kink)
+            generator = np.hstack([a, inputs])
+            # Clearances of the contact signals at each cell boundary (see ``GUARD_REACH``).
+            relevant = self._stuck_sets[tuple(stuck.tolist())][2][self._contact_signals]
+            guards = observation[self._contact_signals[relevant]]
+            guards *= np.where(signs[self._contact_signals[relevant]], 1.0, -1.0)[:, None]
+            rates = guards[:, :n] @ generator
+            held = guards.copy()
+            held[:, :n] = 0.0
+            probes = []
+            for cell, length_maps in zip(self._cell_s, maps, strict=True):
+                reach = GUARD_REACH * cell
+                at_boundaries = [(guards, rates)] + [(guards[:, :n] @ m[:n] + held,
+                                                      rates[:, :n] @ m[:n]) for m in length_maps]
+                probes.append(np.vstack([np.vstack([value - reach * rate, value + reach * rate])
+                                         for value, rate in at_boundaries]))
+            pattern = self._patterns[key] = Pattern(maps, kink, generator, observation, probes)
         return pattern
 
     @property
@@ -402,19 +498,14 @@ class PiecewiseExactIntegrator:
             self._commit(self._free[length_index][remaining - 1] @ self.work)
             return
         while remaining > 0:
-            taken = self._advance_exact(length_index, remaining)
-            if taken == 0:  # a contact stops, reverses or breaks away in the next cell
-                self._advance_held(length_index)
-                taken = 1
-            remaining -= taken
+            remaining -= self._advance_exact(length_index, remaining)
 
     def _advance_exact(self, length_index: int, remaining: int) -> int:
-        """Advance up to ``remaining`` cells with the exact maps; the cells taken (0: an
-        event for the held rule in the next cell).
+        """Advance up to ``remaining`` cells with the exact maps; the cells taken.
 
         Steps to the end, or to the last cell boundary before the first change of pattern
-        (located by linear interpolation, then halving), or through the next cell if no
-        contact changes state in it (with the kink correction for loads that change sign).
+        (located by linear interpolation, then halving), or through the next cell: with the
+        kink correction if only loads change sign in it, else through its events.
         The current pattern is kept while its maps hold (the common case: one matvec).
         """
         w, n, ns, nl, n_signed = (self.work, self.n_states, self.n_sliding, self.n_loads,
@@ -429,8 +520,7 @@ class PiecewiseExactIntegrator:
         z = maps[remaining - 1] @ w
         end_signs = (z[n:n + n_signed] > 0.0) & relevant
         if end_signs.tobytes() == body:
-            self._commit(z)
-            return remaining
+            return self._commit_checked(length_index, remaining, z)
         self._current = None
         changed = (end_signs != signs).nonzero()[0]  # np.flatnonzero, without its wrappers
         start, end = self._observed[changed], z[n + changed]
@@ -440,19 +530,41 @@ class PiecewiseExactIntegrator:
         while taken > 0:
             z = maps[taken - 1] @ w
             if ((z[n:n + n_signed] > 0.0) & relevant).tobytes() == body:
-                self._commit(z)
-                return taken
+                self._current = body, signs, pattern
+                return self._commit_checked(length_index, taken, z)
             taken //= 2
+        self._current = body, signs, pattern
         z = maps[0] @ w
         end_signs = (z[n:n + n_signed] > 0.0) & relevant
         contact_change = end_signs != signs
         changes = contact_change.tolist()  # any() of a short list is cheaper in Python
         if any(changes[:ns]) or any(changes[ns + nl:]):
-            return 0
+            self._advance_events(self._cell_s[length_index])
+            return 1
         loads = (contact_change[ns:ns + nl] & kink_loads).nonzero()[0]
         if loads.size:
             z = z + self._kink_correction(pattern, loads, z, length_index)
-        self._commit(z)
+        taken = self._commit_checked(length_index, 1, z)
+        self._current = None
+        return taken
+
+    def _commit_checked(self, length_index: int, cells: int, z: np.ndarray) -> int:
+        """Commit ``z``, the end of ``cells`` cells of the current pattern, if every contact
+        signal keeps its clearance (``GUARD_REACH``) at every cell boundary; else step to the
+        cell before the first boundary that does not, and through its events. The cells
+        taken."""
+        pattern = self._current[2]
+        probes = pattern.probes[length_index]
+        rows = probes.shape[0] // (self.cells + 1)
+        clearances = probes[:(cells + 1) * rows] @ self.work
+        if float(np.minimum.reduce(clearances)) > 0.0:  # np.min
+            self._commit(z)
+            return cells
+        boundary = int((clearances <= 0.0).nonzero()[0][0]) // rows
+        if boundary >= 2:
+            self._commit(pattern.maps[length_index][boundary - 2] @ self.work)
+            return boundary - 1
+        self._advance_events(self._cell_s[length_index])
         return 1
 
     def _kink_correction(self, pattern: Pattern, loads: np.ndarray, z: np.ndarray,
@@ -468,15 +580,97 @@ class PiecewiseExactIntegrator:
         columns = (3 * loads[:, None] + np.arange(3)).ravel()
         return pattern.kink[:, columns] @ np.array(integrals)
 
-    def _advance_held(self, length_index: int) -> None:
-        """One cell with friction held by the model's implicit stick rule."""
-        w, n, ns = self.work, self.n_states, self.n_sliding
-        z = self._free[length_index][0] @ w
-        mid_loads = self._free_mid_loads[length_index] @ w
-        friction, stuck = self._held_steps[length_index](z[n:n + ns].tolist(),
-                                                         mid_loads.tolist(), self.stuck)
-        self._commit(z + self._friction_effect[length_index] @ np.array(friction))
-        self._set_stuck(stuck)
+    def _advance_events(self, span: float) -> None:
+        """One cell of length ``span`` through its stops, reversals, breakaways and load
+        kinks, each at the first root of its signal's Taylor series (module notes), taken
+        over chunks of at most 1 / (the pattern's spectral radius)."""
+        n, n_signed = self.n_states, self.n_signed
+        events = 0
+        while span > 0.0:
+            relevant = self._stuck_set[2]
+            _, signs, pattern = self._current
+            series, radius = self._series(pattern)
+            horizon = self._cell_s[-1] if radius * self._cell_s[-1] <= 1.0 else 1.0 / radius
+            chunk = min(span, horizon)
+            coefficients = (series @ self.work).reshape(-1, self._series_width)
+            exponents = np.arange(coefficients.shape[0])
+            end = chunk ** exponents @ coefficients
+            start_signs = (coefficients[0, n:n + n_signed] > 0.0) & relevant
+            end_signs = (end[n:n + n_signed] > 0.0) & relevant
+            changed = (start_signs != signs) | (end_signs != signs)
+            found = []
+            for signal in (changed | self._contact_signal_mask & relevant).nonzero()[0].tolist():
+                root = first_root if changed[signal] else dip_root
+                at = root(coefficients[:, n + signal].tolist(), 1.0 if signs[signal] else -1.0,
+                          chunk, horizon)
+                if at is not None:
+                    found.append((at, signal))
+            if not found:
+                self._commit(end)
+                span -= chunk
+                continue
+            at, signal = min(found)
+            self._commit(at ** exponents @ coefficients)
+            self._switch(signal)
+            span -= at
+            events += 1
+            if events > MAX_EVENTS_PER_CELL:
+                raise RuntimeError(f"friction: more than {MAX_EVENTS_PER_CELL} stick/slip"
+                                   " events in one cell; the pattern does not settle")
+
+    def _series(self, pattern: Pattern) -> tuple[np.ndarray, float]:
+        """``pattern.series``, built at its first use, and the pattern's spectral radius."""
+        if pattern.series is None:
+            n = self.n_states
+            generator, observation = pattern.generator, pattern.observation
+            a = generator[:, :n]
+            radius = float(np.max(np.abs(np.linalg.eigvals(a))))
+            blocks = [np.vstack([np.eye(n, generator.shape[1]), observation])]
+            power, factorial = generator, 1.0
+            for k in range(1, taylor_terms(min(radius * max(self._cell_s), 1.0))):
+                factorial *= k
+                blocks.append(np.vstack([power, observation[:, :n] @ power]) / factorial)
+                power = a @ power
+            pattern.series, pattern.radius = np.vstack(blocks), radius
+        return pattern.series, pattern.radius
+
+    def _switch(self, event: int) -> None:
+        """Enter the pattern after ``event`` (an index of ``observed``, at zero now).
+
+        A stopping contact sticks if the static capacity holds it, else slides the other way;
+        a contact whose stick slack reaches zero breaks away, sliding the way its holding
+        force gave up; so does then any stuck contact the new pattern overloads (the most
+        overloaded first).
+        """
+        ns, nl = self.n_sliding, self.n_loads
+        _, signs, _ = self._current
+        relevant = self._stuck_set[2]
+        positive = np.where(relevant[:ns + nl], signs[:ns + nl],
+                            self._observed[:ns + nl] > 0.0).tolist()
+        stuck = list(self.stuck)
+        if event < ns:
+            stuck[event] = True
+        elif event < ns + nl:
+            positive[event] = not positive[event]
+        else:
+            contact = (event - ns - nl) % ns
+            stuck[contact] = False
+            positive[contact] = event >= ns + nl + ns  # capacity + force < 0: slides forward
+        for _ in range(ns + 1):
+            stuck_array, prefix, relevant, slack_positive, _ = self._stuck_sets[tuple(stuck)]
+            new_signs = np.array(positive + [False] * (2 * ns)) & relevant | slack_positive
+            body = new_signs.tobytes()
+            pattern = self._pattern(prefix + body, stuck_array, new_signs)
+            observed = pattern.observation @ self.work
+            slacks = observed[ns + nl:ns + nl + 2 * ns].tolist()
+            overloaded = min((slacks[i], i) for i in range(2 * ns) if stuck[i % ns]) \
+                if any(stuck) else (0.0, 0)
+            if overloaded[0] >= 0.0:
+                break
+            stuck[overloaded[1] % ns] = False
+            positive[overloaded[1] % ns] = overloaded[1] >= ns
+        self.stuck, self._stuck_set = stuck, self._stuck_sets[tuple(stuck)]
+        self._current, self._observed = (body, new_signs, pattern), observed
 
     def _set_stuck(self, stuck: list) -> None:
         self.stuck = stuck

@@ -1,16 +1,19 @@
 """The sampled model's integrator against scipy's LSODA at rtol 1e-10, atol 1e-13.
 
-The reference integrates the models' continuous right-hand sides (``derivative``) with the
-current-loop lag, restarted at every hold boundary (each period's start and the command switch
-after the computation delay). Runs slide in one direction throughout, so that Coulomb friction
-is a well-defined function of the state; the friction loads (|xi| in the analytical model, the
-blocks' |N_lateral| in the high-fidelity one) do change sign, hundreds of times a second.
+The reference integrates the models' continuous right-hand sides with the current-loop lag,
+restarted at every hold boundary (each period's start and the command switch after the
+computation delay). The friction loads (|xi| in the analytical model, the blocks' |N_lateral|
+in the high-fidelity one) change sign hundreds of times a second. One run slides in one
+direction throughout, so that Coulomb friction is a function of the state (``derivative``);
+the others stop, stick, break away and reverse, and their reference is a hybrid one: LSODA
+within a friction mode, solve_ivp's event location for the mode changes, and Coulomb's law
+with static friction between them (``HybridReference``).
 """
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from platform_sim.contract import PITCH, ROLL, SCALE_1, YAW
+from platform_sim.contract import PITCH, ROLL, SCALE_1, YAW, Y
 from platform_sim.machine import EmulatedMachine
 from platform_sim.model.integrator import current_loop_augmented
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
@@ -74,3 +77,172 @@ def test_position_error_against_lsoda_over_one_second_is_below_a_nanometre(fidel
     error = np.abs((np.array(sampled) - reference) @ output.T)
     error[:, [YAW, ROLL, PITCH]] *= LEVER_M
     assert error.max() < 1e-9
+
+
+class HybridReference:
+    """The plant's continuous dynamics with Coulomb friction and rigid static friction.
+
+    Notes
+    -----
+    Per contact, a mode: sliding (direction +-1, friction ``-sgn capacity``, from the
+    model's ``LinearPlant`` description) or stuck (the holding force that keeps its sliding
+    velocity at zero, solved from the right-hand side). A sliding contact whose velocity
+    reaches zero sticks if every stuck contact's holding force is then within its static
+    capacity (``breakaway_factor`` times the sliding one); a stuck contact whose holding force
+    reaches it breaks away, sliding the way the force gave up; an overloaded contact (the most
+    overloaded first) does the same. LSODA integrates each mode; solve_ivp locates the events.
+    """
+
+    def __init__(self, machine: EmulatedMachine, state0: np.ndarray):
+        self.plant, self.n = machine.model.linear_plant, machine.model.n_states
+        self.tau = machine.drive.current_loop_time_constant_s
+        self.jacobian = current_loop_augmented(self.plant, self.tau)[0]
+        self.state = state0.copy()
+        contacts = self.plant.sliding_velocity.shape[0]
+        velocities = self.plant.sliding_velocity @ state0[:self.n]
+        self.stuck = velocities == 0.0
+        self.direction = np.sign(velocities)
+        self.events = {"stick": 0, "reversal": 0, "breakaway": 0}
+        assert contacts == len(self.stuck)
+        self._set_mode()
+
+    def _set_mode(self) -> None:
+        """What the right-hand side needs of the contacts' modes (after every change)."""
+        p = self.plant
+        sliding = np.where(self.stuck, 0.0, self.direction)[p.friction_contact]
+        self._sliding_gain, self._sliding_base = sliding[:, None] * p.friction_load_gain, \
+            sliding * p.friction_base
+        inputs = p.stick_input[self.stuck]
+        self._through = p.friction[:, inputs]
+        self._rows = p.sliding_velocity[self.stuck]
+        self._solve = (np.linalg.inv(self._rows @ self._through) if self.stuck.any()
+                       else np.zeros((0, 0)))
+        self._static_gain = p.breakaway_factor * p.friction_load_gain[inputs]
+        self._static_base = p.breakaway_factor * p.friction_base[inputs]
+
+    def _free_and_hold(self, state: np.ndarray) -> tuple:
+        """(x' with the sliding friction only, the stuck contacts' holding forces, the |loads|)."""
+        p, x = self.plant, state[:self.n]
+        loads = np.abs(p.friction_load @ x + p.friction_load_offset)
+        free = p.state @ x + p.force @ state[self.n:] - p.friction @ (
+            self._sliding_base + self._sliding_gain @ loads)
+        return free, -self._solve @ (self._rows @ free), loads
+
+    def _static_capacity(self, loads: np.ndarray) -> np.ndarray:
+        return self._static_base + self._static_gain @ loads
+
+    def _rhs(self, _t, state, command):
+        free, hold, _ = self._free_and_hold(state)
+        return np.concatenate([free + self._through @ hold, (command - state[self.n:]) / self.tau])
+
+    def _events(self) -> list:
+        """Terminal events: each sliding contact's stop, each stuck one's breakaway."""
+        events = []
+        for c in range(len(self.stuck)):
+            if self.stuck[c]:
+                k = int(np.count_nonzero(self.stuck[:c]))
+                def breakaway(_t, state, _command, k=k):
+                    _, hold, loads = self._free_and_hold(state)
+                    return self._static_capacity(loads)[k] - abs(hold[k])
+                breakaway.direction = -1.0
+            else:
+                def breakaway(_t, state, _command, c=c):
+                    return self.plant.sliding_velocity[c] @ state[:self.n]
+                breakaway.direction = -self.direction[c]
+            breakaway.terminal = True
+            events.append(breakaway)
+        return events
+
+    def _settle(self, state: np.ndarray) -> None:
+        """Release the most overloaded stuck contact until the holding forces fit."""
+        self._set_mode()
+        while self.stuck.any():
+            _, hold, loads = self._free_and_hold(state)
+            excess = np.abs(hold) - self._static_capacity(loads)
+            if excess.max() <= 0.0:
+                return
+            c = np.flatnonzero(self.stuck)[int(np.argmax(excess))]
+            self.stuck[c], self.direction[c] = False, -np.sign(hold[np.argmax(excess)])
+            self.events["breakaway"] += 1
+            self._set_mode()
+
+    def hold(self, command: np.ndarray, start: float, end: float) -> None:
+        """Integrate with the command held over [start, end]."""
+        t = start
+        while t < end:
+            solution = solve_ivp(self._rhs, (t, end), self.state, method="LSODA", rtol=1e-10,
+                                 atol=1e-13, args=(command,), events=self._events(),
+                                 jac=lambda *_: self.jacobian)
+            self.state, t = solution.y[:, -1], solution.t[-1]
+            fired = [c for c, times in enumerate(solution.t_events) if times.size]
+            if not fired:
+                return
+            c = fired[0]
+            if self.stuck[c]:
+                _, hold, _ = self._free_and_hold(self.state)
+                k = int(np.count_nonzero(self.stuck[:c]))
+                self.stuck[c], self.direction[c] = False, -np.sign(hold[k])
+                self.events["breakaway"] += 1
+            else:
+                self.stuck[c] = True
+                breakaways = self.events["breakaway"]
+                self._settle(self.state)
+                if self.stuck[c]:
+                    self.events["stick"] += 1
+                else:
+                    self.events["reversal"] += 1
+                    self.events["breakaway"] = breakaways  # a reversal, not a breakaway
+                continue
+            self._settle(self.state)
+
+
+def pd_command(state: np.ndarray, output: np.ndarray, target_m: float, k: int) -> np.ndarray:
+    """A travel PD (about 30 Hz, damping 0.7) split d2 : d1, plus a 180 Hz push on motor 1."""
+    y, v = output[Y] @ state, output[SCALE_1 + 2 + Y] @ state
+    force = 2.5e5 * (target_m - y) - 1860.0 * v
+    return force * MOTOR_SPLIT + np.array([0.3 * np.sin(2 * np.pi * 180 * k * PERIOD_S), 0.0])
+
+
+MOTOR_SPLIT = np.array([0.054, 0.046]) / 0.1  # d2, d1 of the default platform
+
+
+def stick_slip_commands(steps: int) -> np.ndarray:
+    """Open loop: pushes that swell and fade through the friction level at 8 Hz (stick and
+    breakaway), a 40 Hz part (reversals) and a yaw-exciting 180 Hz part on motor 1."""
+    t = np.arange(steps) * PERIOD_S
+    swell = np.sin(2 * np.pi * 8 * t)
+    slow = 0.25 * np.sign(swell) * np.abs(swell) ** 3 + 0.2 * np.sin(2 * np.pi * 40 * t)
+    return np.column_stack([slow + 0.1 * np.sin(2 * np.pi * 180 * t), slow])
+
+
+@pytest.mark.parametrize("fidelity", ["analytical", "high_fidelity"])
+@pytest.mark.parametrize("loop", ["open", "closed"])
+def test_stick_slip_events_are_located_exactly(fidelity, loop):
+    """Travel within 1e-9 m and yaw within 1e-10 rad of the hybrid reference over a run with
+    many stops, sticks, breakaways and reversals."""
+    delay_s, steps = 3e-4, 400
+    drive = DriveParameters(computation_delay_s=delay_s)
+    machine = EmulatedMachine(fidelity, PlatformParameters(travel_limit_m=1.0), drive, PERIOD_S)
+    integrator, output = machine.integrator, machine.integrator.output
+    reference = HybridReference(machine, integrator.state.copy())
+    open_loop = stick_slip_commands(steps)
+    targets = 20e-6 * np.sign(np.sin(2 * np.pi * 5 * np.arange(steps) * PERIOD_S + 0.1))
+    previous = np.zeros(2)
+    reference_previous = np.zeros(2)
+    sampled, expected = [], []
+    for k in range(steps):
+        if loop == "open":
+            command = reference_command = open_loop[k]
+        else:
+            command = pd_command(integrator.state, output, targets[k], k)
+            reference_command = pd_command(reference.state, output, targets[k], k)
+        integrator.advance(previous, command, None)
+        reference.hold(reference_previous, k * PERIOD_S, k * PERIOD_S + delay_s)
+        reference.hold(reference_command, k * PERIOD_S + delay_s, (k + 1) * PERIOD_S)
+        previous, reference_previous = command, reference_command
+        sampled.append(integrator.state.copy())
+        expected.append(reference.state.copy())
+    events = reference.events
+    assert events["stick"] >= 5 and events["breakaway"] >= 5 and events["reversal"] >= 3, events
+    error = np.abs((np.array(sampled) - np.array(expected)) @ output[[Y, YAW]].T)
+    assert error[:, 0].max() < 1e-9 and error[:, 1].max() < 1e-10, error.max(axis=0)
