@@ -21,7 +21,7 @@ MAX_SUBSTEP_S = 1e-3
 With the exact sliding maps and the kink corrections the integrator's error against scipy's
 LSODA (rtol 1e-10, atol 1e-13) stays below 1e-10 m over 1 s at one 1 ms substep of 8 cells
 for both models (tests/plant/test_integrator_accuracy.py), so accuracy does not ask for more;
-stick/slip events are located to a cell (period / substeps / 8)."""
+stick/slip events are located within their cell to rounding, whatever its length."""
 
 DISTURBANCE_SAMPLES_PER_CYCLE = 16
 """Disturbances are sampled at substep middles and held: at 16 samples per cycle of their

@@ -34,10 +34,10 @@ class AnalyticalPlatform:
     and W mu_s sgn(v) split between the motors as d2/(d1+d2), d1/(d1+d2), which makes it a
     matched disturbance: ``x' = A(sgn(v xi)) x + B (u - d(v))``.
 
-    For the sampled model (``linear_plant``, ``friction_step_factory``) the friction is one
-    contact, the travel, with the generalised force ``(F, M)`` on ``(v, w)``: sliding,
-    ``-sgn(v) (c, -k_m |xi|)`` with the capacity ``c = W mu_s - k_r |xi|``, which is the model
-    above; stuck, the force that holds v = 0, up to c (the paper has no breakaway friction).
+    For the sampled model (``linear_plant``) the friction is one contact, the travel, with the
+    generalised force ``(F, M)`` on ``(v, w)``: sliding, ``-sgn(v) (c, -k_m |xi|)`` with the
+    capacity ``c = W mu_s - k_r |xi|``, which is the model above; stuck, the force that holds
+    v = 0, up to c (the paper has no breakaway friction), and no yaw moment (sgn(0) = 0).
     """
 
     JOINT_COORDINATE = {"platform_y": 0, "platform_yaw": 1}
@@ -105,8 +105,8 @@ class AnalyticalPlatform:
         d is ``[F_tool (3), a_base (3)]`` as in the high-fidelity model; only its travel
         component ``F_tool_y - m a_base_y`` acts here.
 
-        ``coulomb`` uses sgn(v) (0 at v = 0: the stick set is the sampled model's business,
-        see ``friction_step_factory``); ``smooth`` replaces every sgn(v) by
+        ``coulomb`` uses sgn(v) (0 at v = 0: sticking is the sampled model's business, see
+        ``integrator.PiecewiseExactIntegrator``); ``smooth`` replaces every sgn(v) by
         ``tanh(v / v_s)``, which makes the right-hand side Lipschitz so that integrators can be
         compared on it.
         """
@@ -132,28 +132,3 @@ class AnalyticalPlatform:
 
     def velocity_index(self, joint: str) -> int:
         return 2 * self.JOINT_COORDINATE[joint] + 1
-
-    def friction_step_factory(self, gain: np.ndarray):
-        """The implicit stick/slip law of the travel contact, given ``G`` (1, 2).
-
-        Notes
-        -----
-        Sticking needs the travel force ``lambda = -s / G[0, 0]`` (s the friction-free
-        prediction of v; a stuck travel has no yaw friction moment, as sgn(0) = 0 in
-        ``derivative``); beyond ``|lambda| = c`` the travel slides with the paper's force
-        ``sgn(lambda) c`` and moment ``-k_m |xi| sgn(lambda)``.
-        """
-        p = self.params
-        coulomb, k_r, k_m = p.weight_n * p.mu_s, p.k_r, p.k_m
-        g_force = float(gain[0, 0])
-
-        def step(sliding, loads, stuck):
-            abs_yaw = abs(loads[0])
-            capacity = coulomb - k_r * abs_yaw
-            sticking = -sliding[0] / g_force
-            if abs(sticking) <= capacity:
-                return [sticking, 0.0], [True]
-            force = capacity if sticking > 0.0 else -capacity
-            return [force, -k_m * abs_yaw * force / capacity], [False]
-
-        return step
