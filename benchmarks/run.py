@@ -129,6 +129,19 @@ def matvec_us(count: int = 20000) -> float:
     return (time.perf_counter() - start) / count * 1e6
 
 
+def in_process_costs(e: Experiment) -> dict:
+    """(c): the in-process step and the plant alone, in us and in 16x16 matvecs."""
+    print("(c) in-process and the plant alone ...", flush=True)
+    start = time.perf_counter()
+    run_in_process(e)
+    step_us = (time.perf_counter() - start) / e.steps * 1e6
+    matvec = matvec_us()
+    plant = {f: plant_alone_us(f) for f in ("analytical", "high_fidelity")}
+    return {"c_in_process_us": step_us, "matvec_us": matvec, "plant_alone_us": plant,
+            "in_matvecs": {"in_process": step_us / matvec,
+                           **{f"plant_alone_{f}": us / matvec for f, us in plant.items()}}}
+
+
 def _median(values: list[float]) -> float:
     return float(np.median(values))
 
@@ -141,8 +154,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=3, help="interleaved rounds of (a) and (b)")
     p.add_argument("--memory-seconds", type=float, default=60.0,
                    help="simulated seconds of the recorded run for memory and analysis")
+    p.add_argument("--in-process-only", action="store_true",
+                   help="only (c): the in-process step and the plant alone, in matvecs")
     args = p.parse_args(argv)
     e = experiment(args.seconds)
+    if args.in_process_only:
+        out = in_process_costs(e)
+        print(json.dumps(out, indent=2))
+        return 0
     rounds: list[dict] = []
     out: dict = {"steps": e.steps, "period_s": e.period_s, "rounds": rounds}
     with tempfile.TemporaryDirectory() as tmp:
@@ -168,13 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             show_progress=True))
         out["memory_run"] = {"steps": long.steps, "step_us": long_run.step_cost_s * 1e6,
                              "peak_rss_mb": long_run.peak_rss_mb}
-        print("(c) in-process ...", flush=True)
-        start = time.perf_counter()
-        run_in_process(e)
-        out["c_in_process_us"] = (time.perf_counter() - start) / e.steps * 1e6
-        print("(c) plant alone ...", flush=True)
-        out["matvec_us"] = matvec_us()
-        out["plant_alone_us"] = {f: plant_alone_us(f) for f in ("analytical", "high_fidelity")}
+        out.update(in_process_costs(e))
         print("(d) recorder alone ...", flush=True)
         out["d_recorder_msgs_per_s"] = recorder_messages_per_s(100_000, work)
         print(f"(e) analysis of the {args.memory_seconds:g} s bag ...", flush=True)

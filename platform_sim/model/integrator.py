@@ -187,6 +187,13 @@ radius, t the cell, falls below this: far below the rounding of the sums."""
 NEGLIGIBLE_TERM = 1e-13
 """A signal's Taylor term this much below its largest one over the span is rounding."""
 
+ROOT_SAMPLES = 8
+"""Points at which an event's signal is sampled over its span to bracket its first zero."""
+
+ROUNDING = 1e-12
+"""A Taylor coefficient within this fraction of the sum of its terms' magnitudes is rounding
+(with a margin over float64's 1e-16 for the sums that brought the state there)."""
+
 
 def taylor_terms(spectral_radius_times_span: float) -> int:
     """The number of terms K + 1 of an exponential's series whose remainder is negligible."""
@@ -197,12 +204,14 @@ def taylor_terms(spectral_radius_times_span: float) -> int:
     return k + 1
 
 
-def first_root(coefficients: list, sign: float, span: float, horizon: float) -> float | None:
+def first_root(coefficients: list, sign: float, span: float, horizon: float,
+               rounding: list | None = None) -> float | None:
     """The time in ``[0, span]`` at which ``sign g``, ``g(t) = sum_k c_k t^k``, leaves > 0.
 
-    Leading terms below ``NEGLIGIBLE_TERM`` of the largest (``c_k horizon^k``, horizon the
-    pattern's time scale) are rounding (a signal that an event just brought to zero) and are
-    divided out: the sign just after 0 is that of the first term that counts. 0 if that sign
+    Leading terms within their ``rounding`` (per coefficient) or below ``NEGLIGIBLE_TERM`` of
+    the largest (``c_k horizon^k``, horizon the pattern's time scale) are rounding (a signal
+    that an event just brought to zero, its rate at a breakaway) and are divided out: the sign
+    just after 0 is that of the first term that counts. 0 if that sign
     is wrong (the pattern is broken at the start); None if ``sign g > 0`` just after 0 and at
     ``span``; else safeguarded Newton on the bracket, to rounding.
     """
@@ -210,7 +219,12 @@ def first_root(coefficients: list, sign: float, span: float, horizon: float) -> 
     largest = max(sizes)
     if not largest > 0.0:  # zero throughout, or not finite (the machine faults on the state)
         return None
-    first = next(k for k, size in enumerate(sizes) if size > NEGLIGIBLE_TERM * largest)
+    relative = NEGLIGIBLE_TERM * largest
+    rounding = rounding or [0.0] * len(sizes)
+    first = next((k for k, (size, r) in enumerate(zip(sizes, rounding, strict=True))
+                  if size > relative and abs(coefficients[k]) > r), None)
+    if first is None:
+        return None
     coefficients = coefficients[first:]
 
     def value_and_slope(t: float) -> tuple[float, float]:
@@ -220,14 +234,19 @@ def first_root(coefficients: list, sign: float, span: float, horizon: float) -> 
             value = value * t + c
         return sign * value, sign * slope
 
-    low, high = 0.0, span
-    at_low = value_and_slope(low)[0]
+    at_low = value_and_slope(0.0)[0]
     if at_low < 0.0:
         return 0.0
-    at_high = value_and_slope(high)[0]
-    if at_high > 0.0:
+    low = high = 0.0
+    for i in range(1, ROOT_SAMPLES + 1):  # the first sample past a sign change
+        low, high = high, span * i / ROOT_SAMPLES
+        at_high = value_and_slope(high)[0]
+        if at_high <= 0.0:
+            break
+        at_low = at_high
+    else:
         return None
-    t = at_low / (at_low - at_high) * span
+    t = low + at_low / (at_low - at_high) * (high - low)
     for _ in range(100):
         value, slope = value_and_slope(t)
         if value > 0.0:
@@ -237,52 +256,67 @@ def first_root(coefficients: list, sign: float, span: float, horizon: float) -> 
             if value == 0.0:
                 break
         step = value / slope if slope != 0.0 else math.inf
+        if abs(step) <= 1e-16 * span:
+            break
         newton = t - step
         t = newton if low < newton < high else 0.5 * (low + high)
-        if high - low <= 4e-16 * span or abs(step) <= 1e-16 * span:
+        if high - low <= 4e-16 * span:
             break
     return t
 
 
-def dip_root(coefficients: list, sign: float, span: float, horizon: float) -> float | None:
+def polynomial(coefficients: list, t: float) -> float:
+    """``sum_k c_k t^k`` (Horner)."""
+    value = 0.0
+    for c in reversed(coefficients):
+        value = value * t + c
+    return value
+
+
+def dip_root(coefficients: list, sign: float, span: float, horizon: float,
+             rounding: list | None = None) -> float | None:
     """Where ``sign g`` reaches zero in a dip inside ``[0, span]`` though positive at both ends
     (a sliding velocity that touches zero: a stop), else None; g as in ``first_root``."""
     slope = [k * c for k, c in enumerate(coefficients)][1:]
-    at_end = sign * sum(c * span ** k for k, c in enumerate(slope))
-    if not (sign * slope[0] < 0.0 and at_end > 0.0):
+    if not (sign * slope[0] < 0.0 and sign * polynomial(slope, span) > 0.0):
         return None
     bottom = first_root(slope, -sign, span, horizon)
-    if bottom is None or sign * sum(c * bottom ** k for k, c in enumerate(coefficients)) > 0.0:
+    if bottom is None or sign * polynomial(coefficients, bottom) > 0.0:
         return None
-    return first_root(coefficients, sign, bottom, horizon)
+    return first_root(coefficients, sign, bottom, horizon, rounding)
 
 
 GUARD_REACH = 2.0
-"""A contact signal (sliding velocity, stick slack) that could dip through zero and back within
-a cell must be followed through the cell's events. With a rate monotone over the cell it cannot
-if both ends are at least the rate times the cell (its reach) away from zero; this is twice
-that, a margin for rates that are not monotone."""
+"""A contact signal (sliding velocity, stick slack) that dips through zero and back within a
+cell must be followed through the cell's events. With a rate monotone over the cell it can only
+if it heads for zero at the cell's start and leaves it at the end, and both ends are within the
+rate times the cell of zero (their reach); this is twice that, a margin for rates that are not
+monotone. The maps give, at each cell boundary, ``value -+ reach rate`` (the clearances on
+arriving and on leaving)."""
 
 
 @dataclass
 class Pattern:
-    """The exact maps of one friction pattern, its kink corrections and its time series.
+    """One friction pattern: its dynamics, and its maps and time series once needed.
 
-    ``maps[length][k - 1]``: the map over k cells of that piece length; ``kink[:, 3 l:3 l + 3]``:
-    the state and observation change per unit ``I_1, I_2, I_3`` when load l changes sign;
     ``generator``: ``X' = generator w``; ``observation``: ``observed = observation w``;
-    ``probes[length]``: the clearances of the pattern's contact signals (sliding velocities,
-    stick slacks) at the cell boundaries 0..cells of a piece (``GUARD_REACH``);
-    ``series`` (built at the pattern's first event): ``[X(t), observed(t)] = sum_k t^k
-    (series w)[k]``, the map's Taylor coefficients, accurate for t up to 1 / ``radius``
-    (the spectral radius of the pattern's state matrix).
+    ``jump``: the friction change per unit |load| when a load changes sign; ``stuck``,
+    ``signs``: the pattern. Built at first use: ``maps[length][k - 1]``, the map over k cells
+    of that piece length, to ``[X, observed]`` and the clearances of the pattern's contact
+    signals (sliding velocities, stick slacks) at the cell boundaries 0..k (``GUARD_REACH``);
+    ``kink[:, 3 l:3 l + 3]``, the state and observation change per unit ``I_1, I_2, I_3``
+    when load l changes sign; ``series``: ``[X(t), observed(t)] = sum_k t^k (series w)[k]``,
+    the map's Taylor coefficients, accurate for t up to 1 / ``radius`` (at least the spectral
+    radius of the pattern's state matrix).
     """
 
-    maps: list[list[np.ndarray]]
-    kink: np.ndarray
     generator: np.ndarray
     observation: np.ndarray
-    probes: list[np.ndarray]
+    jump: np.ndarray
+    stuck: np.ndarray
+    signs: np.ndarray
+    maps: list[list[np.ndarray]] | None = None
+    kink: np.ndarray | None = None
     series: np.ndarray | None = None
     radius: float = 0.0
 
@@ -358,6 +392,7 @@ class PiecewiseExactIntegrator:
         self._piece_length_index = [self.lengths.index(round(length, 15))
                                     for length, _, _ in self.pieces]
         self._cell_s = [length / cells for length in self.lengths]
+        self._radius = 1.0 / period_s  # the least time scale of the patterns' series
         # Friction-free maps over k cells of each piece length, k = 1..cells.
         free = self._observation(a, self._inputs)
         self._free = [self._maps(a, self._inputs, free, cell, cells) for cell in self._cell_s]
@@ -440,27 +475,37 @@ class PiecewiseExactIntegrator:
                 stick[:ns][stuck] = capacity - forces
                 stick[ns:][stuck] = capacity + forces
             observation = self._observation(a, inputs, stick)
+            pattern = self._patterns[key] = Pattern(np.hstack([a, inputs]), observation, jump,
+                                                    stuck, signs)
+        return pattern
+
+    def _mapped(self, pattern: Pattern) -> Pattern:
+        """``pattern`` with its maps and kink corrections, built at their first use (patterns
+        met only within event cells never need them)."""
+        if pattern.maps is None:
+            n, generator, observation = self.n_states, pattern.generator, pattern.observation
+            a, inputs = generator[:, :n], generator[:, n:]
             maps = [self._maps(a, inputs, observation, cell, self.cells)
                     for cell in self._cell_s]
-            kink = np.hstack([np.vstack([columns, observation[:, :n] @ columns])
-                              for columns in (np.column_stack([d, a @ d, a @ a @ d])
-                                              for d in jump.T)])
-            generator = np.hstack([a, inputs])
+            pattern.kink = np.hstack([np.vstack([columns, observation[:, :n] @ columns])
+                                      for columns in (np.column_stack([d, a @ d, a @ a @ d])
+                                                      for d in pattern.jump.T)])
             # Clearances of the contact signals at each cell boundary (see ``GUARD_REACH``).
-            relevant = self._stuck_sets[tuple(stuck.tolist())][2][self._contact_signals]
-            guards = observation[self._contact_signals[relevant]]
-            guards *= np.where(signs[self._contact_signals[relevant]], 1.0, -1.0)[:, None]
+            relevant = self._stuck_sets[tuple(pattern.stuck.tolist())][2][self._contact_signals]
+            signals = self._contact_signals[relevant]
+            guards = observation[signals] * np.where(pattern.signs[signals], 1.0, -1.0)[:, None]
             rates = guards[:, :n] @ generator
             held = guards.copy()
             held[:, :n] = 0.0
-            probes = []
+            pattern.maps = []
             for cell, length_maps in zip(self._cell_s, maps, strict=True):
                 reach = GUARD_REACH * cell
-                at_boundaries = [(guards, rates)] + [(guards[:, :n] @ m[:n] + held,
-                                                      rates[:, :n] @ m[:n]) for m in length_maps]
-                probes.append(np.vstack([np.vstack([value - reach * rate, value + reach * rate])
-                                         for value, rate in at_boundaries]))
-            pattern = self._patterns[key] = Pattern(maps, kink, generator, observation, probes)
+                clearances = [np.vstack([guards - reach * rates, guards + reach * rates])]
+                for m in length_maps:
+                    value, rate = guards[:, :n] @ m[:n] + held, rates[:, :n] @ m[:n]
+                    clearances.append(np.vstack([value - reach * rate, value + reach * rate]))
+                pattern.maps.append([np.vstack([m] + clearances[:k + 2])
+                                     for k, m in enumerate(length_maps)])
         return pattern
 
     @property
@@ -490,7 +535,7 @@ class PiecewiseExactIntegrator:
 
     def _commit(self, z: np.ndarray) -> None:
         n = self.n_states
-        self.work[:n], self._observed = z[:n], z[n:]
+        self.work[:n], self._observed = z[:n], z[n:self._series_width]
 
     def _advance_piece(self, length_index: int) -> None:
         remaining = self.cells
@@ -514,12 +559,15 @@ class PiecewiseExactIntegrator:
         if self._current is None:
             signs = (self._observed[:n_signed] > 0.0) & relevant | slack_positive  # slack > 0
             body = signs.tobytes()
-            self._current = body, signs, self._pattern(prefix + body, stuck, signs)
+            self._current = body, signs, self._mapped(self._pattern(prefix + body, stuck, signs))
         body, signs, pattern = self._current
         maps = pattern.maps[length_index]
         z = maps[remaining - 1] @ w
         end_signs = (z[n:n + n_signed] > 0.0) & relevant
         if end_signs.tobytes() == body:
+            if np.minimum.reduce(z[self._series_width:]) > 0.0:  # the common case, inlined
+                self._commit(z)
+                return remaining
             return self._commit_checked(length_index, remaining, z)
         self._current = None
         changed = (end_signs != signs).nonzero()[0]  # np.flatnonzero, without its wrappers
@@ -543,27 +591,31 @@ class PiecewiseExactIntegrator:
             return 1
         loads = (contact_change[ns:ns + nl] & kink_loads).nonzero()[0]
         if loads.size:
-            z = z + self._kink_correction(pattern, loads, z, length_index)
+            z = z.copy()
+            z[:self._series_width] += self._kink_correction(pattern, loads, z, length_index)
         taken = self._commit_checked(length_index, 1, z)
         self._current = None
         return taken
 
     def _commit_checked(self, length_index: int, cells: int, z: np.ndarray) -> int:
-        """Commit ``z``, the end of ``cells`` cells of the current pattern, if every contact
-        signal keeps its clearance (``GUARD_REACH``) at every cell boundary; else step to the
-        cell before the first boundary that does not, and through its events. The cells
-        taken."""
-        pattern = self._current[2]
-        probes = pattern.probes[length_index]
-        rows = probes.shape[0] // (self.cells + 1)
-        clearances = probes[:(cells + 1) * rows] @ self.work
-        if float(np.minimum.reduce(clearances)) > 0.0:  # np.min
+        """Commit ``z``, the end of ``cells`` cells of the current pattern with the clearances
+        at their boundaries (a map's last rows), unless a contact signal may dip through zero
+        within a cell (``GUARD_REACH``) or is below zero at a boundary: then step to that
+        cell, and through its events. The cells taken."""
+        clearances = z[self._series_width:]
+        if float(np.minimum.reduce(clearances)) > 0.0:  # np.min: the common case
             self._commit(z)
             return cells
-        boundary = int((clearances <= 0.0).nonzero()[0][0]) // rows
-        if boundary >= 2:
-            self._commit(pattern.maps[length_index][boundary - 2] @ self.work)
-            return boundary - 1
+        arriving, leaving = clearances.reshape(cells + 1, 2, -1).transpose(1, 0, 2)
+        unsafe = (((leaving[:-1] < 0.0) & (arriving[1:] < 0.0))
+                  | (arriving[1:] + leaving[1:] < 0.0)).any(axis=1).nonzero()[0]
+        if not unsafe.size:
+            self._commit(z)
+            return cells
+        first = int(unsafe[0])
+        if first:
+            self._commit(self._current[2].maps[length_index][first - 1] @ self.work)
+            return first
         self._advance_events(self._cell_s[length_index])
         return 1
 
@@ -571,7 +623,7 @@ class PiecewiseExactIntegrator:
                          length_index: int) -> np.ndarray:
         """The correction of one cell's end for the loads that changed sign within it."""
         ns, rate = self.n_sliding, self._rates.start - self.n_states
-        start, end = self._observed, z[self.n_states:]
+        start, end = self._observed, z[self.n_states:self._series_width]
         cell = self._cell_s[length_index]
         integrals = []
         for load in loads.tolist():
@@ -589,8 +641,8 @@ class PiecewiseExactIntegrator:
         while span > 0.0:
             relevant = self._stuck_set[2]
             _, signs, pattern = self._current
-            series, radius = self._series(pattern)
-            horizon = self._cell_s[-1] if radius * self._cell_s[-1] <= 1.0 else 1.0 / radius
+            series = self._series(pattern)
+            horizon = min(self._cell_s[-1], 1.0 / pattern.radius)
             chunk = min(span, horizon)
             coefficients = (series @ self.work).reshape(-1, self._series_width)
             exponents = np.arange(coefficients.shape[0])
@@ -598,11 +650,14 @@ class PiecewiseExactIntegrator:
             start_signs = (coefficients[0, n:n + n_signed] > 0.0) & relevant
             end_signs = (end[n:n + n_signed] > 0.0) & relevant
             changed = (start_signs != signs) | (end_signs != signs)
+            # Each coefficient's rounding: that of the sum of its terms' magnitudes.
+            rounding = ROUNDING * (np.abs(series) @ np.abs(self.work)).reshape(
+                -1, self._series_width)
             found = []
             for signal in (changed | self._contact_signal_mask & relevant).nonzero()[0].tolist():
                 root = first_root if changed[signal] else dip_root
                 at = root(coefficients[:, n + signal].tolist(), 1.0 if signs[signal] else -1.0,
-                          chunk, horizon)
+                          chunk, horizon, rounding[:, n + signal].tolist())
                 if at is not None:
                     found.append((at, signal))
             if not found:
@@ -618,21 +673,21 @@ class PiecewiseExactIntegrator:
                 raise RuntimeError(f"friction: more than {MAX_EVENTS_PER_CELL} stick/slip"
                                    " events in one cell; the pattern does not settle")
 
-    def _series(self, pattern: Pattern) -> tuple[np.ndarray, float]:
-        """``pattern.series``, built at its first use, and the pattern's spectral radius."""
+    def _series(self, pattern: Pattern) -> np.ndarray:
+        """``pattern.series``, built at its first use."""
         if pattern.series is None:
             n = self.n_states
             generator, observation = pattern.generator, pattern.observation
             a = generator[:, :n]
-            radius = float(np.max(np.abs(np.linalg.eigvals(a))))
+            pattern.radius = max(float(np.max(np.abs(np.linalg.eigvals(a)))), self._radius)
             blocks = [np.vstack([np.eye(n, generator.shape[1]), observation])]
             power, factorial = generator, 1.0
-            for k in range(1, taylor_terms(min(radius * max(self._cell_s), 1.0))):
+            for k in range(1, taylor_terms(min(pattern.radius * max(self._cell_s), 1.0))):
                 factorial *= k
                 blocks.append(np.vstack([power, observation[:, :n] @ power]) / factorial)
                 power = a @ power
-            pattern.series, pattern.radius = np.vstack(blocks), radius
-        return pattern.series, pattern.radius
+            pattern.series = np.vstack(blocks)
+        return pattern.series
 
     def _switch(self, event: int) -> None:
         """Enter the pattern after ``event`` (an index of ``observed``, at zero now).
@@ -670,7 +725,7 @@ class PiecewiseExactIntegrator:
             stuck[overloaded[1] % ns] = False
             positive[overloaded[1] % ns] = overloaded[1] >= ns
         self.stuck, self._stuck_set = stuck, self._stuck_sets[tuple(stuck)]
-        self._current, self._observed = (body, new_signs, pattern), observed
+        self._current, self._observed = (body, new_signs, self._mapped(pattern)), observed
 
     def _set_stuck(self, stuck: list) -> None:
         self.stuck = stuck

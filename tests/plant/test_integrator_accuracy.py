@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 from platform_sim.contract import PITCH, ROLL, SCALE_1, YAW, Y
 from platform_sim.machine import EmulatedMachine
-from platform_sim.model.integrator import current_loop_augmented
+from platform_sim.model.integrator import current_loop_augmented, dip_root, first_root
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
 
 PERIOD_S = 1e-3
@@ -246,3 +246,22 @@ def test_stick_slip_events_are_located_exactly(fidelity, loop):
     assert events["stick"] >= 5 and events["breakaway"] >= 5 and events["reversal"] >= 3, events
     error = np.abs((np.array(sampled) - np.array(expected)) @ output[[Y, YAW]].T)
     assert error[:, 0].max() < 1e-9 and error[:, 1].max() < 1e-10, error.max(axis=0)
+
+
+def test_the_event_root_finder_returns_the_first_root_to_rounding():
+    """``first_root``: the first zero of a cubic with three in the span, to rounding; a root
+    at the start (rounding of an event just taken) is divided out; ``dip_root``: the stop of
+    a signal that dips through zero and back between first_root's samples."""
+    roots = (0.2, 0.5, 0.9)
+    cubic = np.polynomial.polynomial.polyfromroots(roots).tolist()
+    assert first_root(cubic, -1.0, 1.0, 1.0) == pytest.approx(0.2, abs=1e-15)
+    assert first_root(cubic, 1.0, 1.0, 1.0) == 0.0  # already broken at the start
+    assert first_root(cubic, -1.0, 0.15, 1.0) is None
+    just_taken = [1e-20, 2.0, -1.0]  # g = t (2 - t) plus the rounding of an event
+    assert first_root(just_taken, 1.0, 1.0, 1.0, rounding=[1e-15, 0.0, 0.0]) is None
+    assert first_root(just_taken, 1.0, 3.0, 1.0, rounding=[1e-15, 0.0, 0.0]) == pytest.approx(2.0)
+    touching = np.polynomial.polynomial.polyfromroots([0.45, 0.49]).tolist()  # between samples
+    assert first_root(touching, 1.0, 1.0, 1.0) is None
+    assert dip_root(touching, 1.0, 1.0, 1.0) == pytest.approx(0.45, abs=1e-15)
+    assert dip_root(np.polynomial.polynomial.polyfromroots([0.4j, -0.4j]).real.tolist(),
+                    1.0, 1.0, 1.0) is None
