@@ -26,6 +26,7 @@ A period is cut into ``substeps`` equal substeps, and the one containing the com
 ``delay_s`` is cut there, so that within each piece the command is constant. The substep
 length only bounds the cells and how finely held disturbances are sampled.
 """
+import contextlib
 import ctypes
 import glob
 import math
@@ -57,19 +58,27 @@ def _openblas_thread_setters() -> list:
 _BLAS_THREAD_SETTERS = _openblas_thread_setters()
 
 
-def _expm(matrix: np.ndarray) -> np.ndarray:
-    """``scipy.linalg.expm`` with OpenBLAS on one thread (in this thread only).
+@contextlib.contextmanager
+def single_blas_thread():
+    """OpenBLAS on one thread (in this thread only) for the block.
 
-    The matrices are small (about 25 x 25): BLAS threads gain nothing, but on a loaded machine
-    they wait for a core, and one expm then takes milliseconds instead of about 40 us. The
-    result does not depend on the thread count (OpenBLAS splits rows and columns, not sums).
+    The matrices are small (tens of rows): BLAS threads gain nothing, but on a loaded machine
+    they wait for a core, and one expm or Taylor-series product then takes milliseconds
+    instead of tens of microseconds. Results do not depend on the thread count (OpenBLAS
+    splits rows and columns, not sums).
     """
     previous = [setter(1) for setter in _BLAS_THREAD_SETTERS]
     try:
-        return scipy.linalg.expm(matrix)
+        yield
     finally:
         for setter, count in zip(_BLAS_THREAD_SETTERS, previous, strict=True):
             setter(count)
+
+
+def _expm(matrix: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.expm`` on one BLAS thread."""
+    with single_blas_thread():
+        return scipy.linalg.expm(matrix)
 
 
 @dataclass(frozen=True)
@@ -225,7 +234,8 @@ def first_root(coefficients: list, sign: float, span: float, horizon: float,
                   if size > relative and abs(coefficients[k]) > r), None)
     if first is None:
         return None
-    coefficients = coefficients[first:]
+    last = max(k for k, size in enumerate(sizes) if size > TAYLOR_REMAINDER * largest)
+    coefficients = coefficients[first:last + 1]  # the tail is below rounding
 
     def value_and_slope(t: float) -> tuple[float, float]:
         value = slope = 0.0
@@ -318,6 +328,7 @@ class Pattern:
     maps: list[list[np.ndarray]] | None = None
     kink: np.ndarray | None = None
     series: np.ndarray | None = None
+    series_magnitude: np.ndarray | None = None  # |series|: the coefficients' rounding
     radius: float = 0.0
 
 
@@ -636,6 +647,10 @@ class PiecewiseExactIntegrator:
         """One cell of length ``span`` through its stops, reversals, breakaways and load
         kinks, each at the first root of its signal's Taylor series (module notes), taken
         over chunks of at most 1 / (the pattern's spectral radius)."""
+        with single_blas_thread():  # the series' products are large enough to be threaded
+            self._follow_events(span)
+
+    def _follow_events(self, span: float) -> None:
         n, n_signed = self.n_states, self.n_signed
         events = 0
         while span > 0.0:
@@ -651,7 +666,7 @@ class PiecewiseExactIntegrator:
             end_signs = (end[n:n + n_signed] > 0.0) & relevant
             changed = (start_signs != signs) | (end_signs != signs)
             # Each coefficient's rounding: that of the sum of its terms' magnitudes.
-            rounding = ROUNDING * (np.abs(series) @ np.abs(self.work)).reshape(
+            rounding = ROUNDING * (pattern.series_magnitude @ np.abs(self.work)).reshape(
                 -1, self._series_width)
             found = []
             for signal in (changed | self._contact_signal_mask & relevant).nonzero()[0].tolist():
@@ -687,6 +702,7 @@ class PiecewiseExactIntegrator:
                 blocks.append(np.vstack([power, observation[:, :n] @ power]) / factorial)
                 power = a @ power
             pattern.series = np.vstack(blocks)
+            pattern.series_magnitude = np.abs(pattern.series)
         return pattern.series
 
     def _switch(self, event: int) -> None:
