@@ -605,7 +605,8 @@ class PiecewiseExactIntegrator:
             z = z.copy()
             z[:self._series_width] += self._kink_correction(pattern, loads, z, length_index)
         taken = self._commit_checked(length_index, 1, z)
-        self._current = None
+        if self._current[2] is pattern:  # the loads' new signs: a new pattern (unless the
+            self._current = None  # cell went through its events, which set it)
         return taken
 
     def _commit_checked(self, length_index: int, cells: int, z: np.ndarray) -> int:
