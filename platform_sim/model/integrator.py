@@ -724,6 +724,7 @@ class PiecewiseExactIntegrator:
         stuck = list(self.stuck)
         if event < ns:
             stuck[event] = True
+            self._come_to_rest(event)
         elif event < ns + nl:
             positive[event] = not positive[event]
         else:
@@ -745,6 +746,15 @@ class PiecewiseExactIntegrator:
             positive[overloaded[1] % ns] = overloaded[1] >= ns
         self.stuck, self._stuck_set = stuck, self._stuck_sets[tuple(stuck)]
         self._current, self._observed = (body, new_signs, self._mapped(pattern)), observed
+
+    def _come_to_rest(self, contact: int) -> None:
+        """A contact that stops is at rest exactly: the located root leaves its sliding velocity
+        at rounding size (about 1e-22 m/s), which the stuck pattern's map would carry on as a
+        velocity beside a position that no longer moves. The least change of the state that
+        makes it zero is taken out (exact where the velocity is a state of its own)."""
+        row = self.plant.sliding_velocity[contact]
+        x = self.work[:len(row)]  # a view: the plant's states and its held inputs
+        x -= row * ((row @ x) / (row @ row))
 
     def _set_stuck(self, stuck: list) -> None:
         self.stuck = stuck
