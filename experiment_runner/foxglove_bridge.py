@@ -65,7 +65,7 @@ SERVICES = {"/platform/servo_on": "std_srvs/srv/SetBool",
             "/platform/reset_alarm": "std_srvs/srv/Trigger"}
 DEFAULT_BACKLOG = 256  # messages per client (a quarter of a second of steps)
 REQUEST_TIMEOUT_S = 5.0
-ANSWER_GRACE_S = 0.5
+SEND_GRACE_S = 0.5
 # A best-effort reader is never waited for by a writer; a short queue is all a live view needs.
 BEST_EFFORT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -295,7 +295,6 @@ class FoxgloveBridge:
                  backlog: int = DEFAULT_BACKLOG) -> None:
         self.sdk_context = foxglove.Context()
         self._calls, self._calls_in_flight = threading.Condition(), 0
-        self._last_answer = -ANSWER_GRACE_S
         self._log = {}
         for topic, type_name in topics.items():
             channel = foxglove.Channel(topic, message_encoding="cdr",
@@ -358,7 +357,6 @@ class FoxgloveBridge:
             finally:
                 with self._calls:
                     self._calls_in_flight -= 1
-                    self._last_answer = time.monotonic()
                     self._calls.notify_all()
         return handle
 
@@ -367,14 +365,13 @@ class FoxgloveBridge:
         return self.server.port
 
     def close(self) -> None:
-        """Once the service calls under way are answered and the server had ANSWER_GRACE_S to
-        send the last answer (it sends after the handler returns, and stopping drops what is
-        not sent): an emergency stop ends a runner's run, and its caller should hear it worked."""
+        """Once the service calls under way are answered and the server had SEND_GRACE_S to
+        send what it was handed last (it sends after a handler returns, and from its clients'
+        queues; stopping drops what is not sent): an emergency stop ends a runner's run, and its
+        caller should hear it worked; a replay's client should get its last messages."""
         with self._calls:
             self._calls.wait_for(lambda: self._calls_in_flight == 0, REQUEST_TIMEOUT_S)
-            wait = self._last_answer + ANSWER_GRACE_S - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
+        time.sleep(SEND_GRACE_S)
         self.server.stop()
         if self.gateway is not None:
             self.gateway.close()
