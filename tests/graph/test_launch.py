@@ -80,6 +80,7 @@ class OtherRecorder:
         self.writer = Writer(self._stream)
         self.writer.start(profile="ros2", library="test_launch")
         self.counts = dict.fromkeys(RECORDED, 0)
+        self.subscriptions = {}
         for topic, msg_type in RECORDED.items():
             type_name = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
             schema = self.writer.register_schema(type_name, SCHEMA_ENCODING,
@@ -90,8 +91,8 @@ class OtherRecorder:
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                              else DurabilityPolicy.VOLATILE)
-            ros_graph._keep.append(ros_graph.probe.create_subscription(
-                msg_type, topic, self._writes(topic, channel), qos, raw=True))
+            self.subscriptions[topic] = ros_graph.probe.create_subscription(
+                msg_type, topic, self._writes(topic, channel), qos, raw=True)
 
     def _writes(self, topic: str, channel: int):
         def write(cdr: bytes) -> None:
@@ -112,7 +113,13 @@ def test_the_launch_file_performs_a_move_that_any_recorder_can_record(ros_graph,
     bag = ros_graph.work_dir / "launched_bag"
     recorder = OtherRecorder(ros_graph, bag / "launched_bag_0.mcap")
     states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
-    processes = [start_as_launch_would(ros_graph, node) for node in nodes]
+    # All at once, as launch starts them, but the reference last: until it arrives the plant
+    # re-sends step 0 and nothing moves, so the recorder is matched before the move begins.
+    processes = [start_as_launch_would(ros_graph, node) for node in nodes[:2]]
+    ros_graph.wait_for(lambda: states and all(
+        sub.get_publisher_count() for topic, sub in recorder.subscriptions.items()
+        if topic != contract.TRAJECTORY_TOPIC), 60, "the recorder to match plant and controller")
+    processes.append(start_as_launch_would(ros_graph, nodes[2]))
     end_of_move_ns = round((0.05 + 0.4 + 2 * 0.05 + 0.3) * 1e9)  # start, move, dwells, settle
     ros_graph.wait_for(lambda: states and messages.decode_state(states[-1]).time_ns
                        >= end_of_move_ns, 120, "the move to be performed")
