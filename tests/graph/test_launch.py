@@ -122,7 +122,8 @@ def test_the_launch_file_performs_a_move_that_any_recorder_can_record(ros_graph,
     processes.append(start_as_launch_would(ros_graph, nodes[2]))
     end_of_move_ns = round((0.05 + 0.4 + 2 * 0.05 + 0.3) * 1e9)  # start, move, dwells, settle
     ros_graph.wait_for(lambda: states and messages.decode_state(states[-1]).time_ns
-                       >= end_of_move_ns, 120, "the move to be performed")
+                       >= end_of_move_ns and recorder.counts[contract.TRAJECTORY_TOPIC], 120,
+                       "the move to be performed, and the reference recorded")
     for p in processes:  # as Ctrl-C of ros2 launch: SIGINT to each
         assert p.stop() == 0, p.log_tail()
         log = p.log_path.read_text()

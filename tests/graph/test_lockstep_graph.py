@@ -148,10 +148,14 @@ def test_graph_run_with_alarms_an_e_stop_and_resets_equals_the_in_process_run(ro
     states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, PER_STEP_QOS, raw=True)
     commands = ros_graph.subscribe(contract.COMMAND_TOPIC, JointState, PER_STEP_QOS, raw=True)
     pauses = sorted(DRIVE_EVENTS)
-    ros_graph.publish_trajectory(experiment.reference())
     ros_graph.start_controller(experiment.controller, **experiment.controller_ros_parameters())
     ros_graph.start_plant(**{**experiment.plant_parameters(), "loop.max_steps": steps,
                              "loop.pause_at_step": pauses[0]})
+    # The reference last: without it the controller answers nothing and the plant re-sends
+    # step 0, so the probe is matched with both before the first step is taken.
+    ros_graph.wait_for(lambda: states and ros_graph.probe.count_publishers(
+        contract.COMMAND_TOPIC) >= 1, 60, "the probe to match plant and controller")
+    ros_graph.publish_trajectory(experiment.reference())
     services = drive_event_services(experiment.spec.node_name)
     replies = []
     for step, release in zip(pauses, [*pauses[1:], 0], strict=True):
