@@ -245,10 +245,10 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
 
 
 def _rejected_commands(plant: PlantNode) -> dict[str, int]:
-    """The plant's counts of commands it refused, by reason. Repeats of a step already applied
-    are left out: a controller answering a re-sent state again is part of the protocol."""
+    """The plant's counts of commands it refused, by reason (answers to the handshake's re-sent
+    step 0 are counted apart by the plant, as ``answers_to_resent_states``, not as refusals)."""
     return {reason: n for reason, n in plant.protocol.counts.items()
-            if reason in REJECTIONS and reason != "duplicate_stamp" and n}
+            if reason in REJECTIONS and n}
 
 
 def _hosted_plant(context: rclpy.Context, tap: StepTap, parameters_file: Path) -> PlantNode:
