@@ -23,7 +23,8 @@ while it stays within the static capacity. Hence:
   cell's end. Events are so located to rounding.
 
 A period is cut into ``substeps`` equal substeps, and the one containing the command switch at
-``delay_s`` is cut there, so that within each piece the command is constant. The substep
+``switch_s`` (the computation delay's part within the period) is cut there, so that within
+each piece the command is constant. The substep
 length only bounds the cells and how finely held disturbances are sampled.
 """
 import contextlib
@@ -136,16 +137,17 @@ def current_loop_augmented(plant: LinearPlant, time_constant_s: float) -> tuple:
     return a, command, disturbance, friction
 
 
-def period_pieces(period_s: float, substeps: int, delay_s: float) -> list[tuple[float, bool, int]]:
+def period_pieces(period_s: float, substeps: int,
+                  switch_s: float) -> list[tuple[float, bool, int]]:
     """(length, new command?, substep index) of the pieces a period is integrated in."""
     h = period_s / substeps
     pieces = []
     for j in range(substeps):
         start, end = j * h, (j + 1) * h
-        if start < delay_s < end and not np.isclose(delay_s, end, rtol=0.0, atol=1e-15):
-            pieces += [(delay_s - start, False, j), (end - delay_s, True, j)]
+        if start < switch_s < end and not np.isclose(switch_s, end, rtol=0.0, atol=1e-15):
+            pieces += [(switch_s - start, False, j), (end - switch_s, True, j)]
         else:
-            pieces.append((h, end > delay_s + 1e-15, j))
+            pieces.append((h, end > switch_s + 1e-15, j))
     return pieces
 
 
@@ -359,14 +361,14 @@ class PiecewiseExactIntegrator:
     """
 
     def __init__(self, plant: LinearPlant, time_constant_s: float, period_s: float, substeps: int,
-                 delay_s: float, cells: int = 8):
+                 switch_s: float, cells: int = 8):
         if substeps < 1:
             raise ValueError(f"substeps: must be >= 1, got {substeps}")
         if cells < 1:
             raise ValueError(f"cells: must be >= 1, got {cells}")
-        if not 0.0 <= delay_s <= period_s:
-            raise ValueError(f"computation_delay_s: must lie in [0, period {period_s} s],"
-                             f" got {delay_s}")
+        if not 0.0 <= switch_s <= period_s:
+            raise ValueError(f"switch_s: the command switch must lie in the period [0,"
+                             f" {period_s} s], got {switch_s}")
         self.plant, self.substeps, self.cells = plant, substeps, cells
         a, b_cmd, b_d, b_f = current_loop_augmented(plant, time_constant_s)
         self._a, self._b_friction = a, b_f
@@ -398,7 +400,7 @@ class PiecewiseExactIntegrator:
             slack_positive = np.concatenate([np.zeros(ns + nl, dtype=bool), stuck, stuck])
             self._stuck_sets[tuple(stuck.tolist())] = (stuck, stuck.tobytes(), relevant,
                                                         slack_positive, kink_loads)
-        self.pieces = period_pieces(period_s, substeps, delay_s)
+        self.pieces = period_pieces(period_s, substeps, switch_s)
         self.lengths = sorted({round(length, 15) for length, _, _ in self.pieces})
         self._piece_length_index = [self.lengths.index(round(length, 15))
                                     for length, _, _ in self.pieces]
@@ -535,13 +537,14 @@ class PiecewiseExactIntegrator:
         self._set_stuck(list(stuck) if stuck is not None else
                         [s == 0.0 for s in self._observed[:self.n_sliding].tolist()])
 
-    def advance(self, command_previous: np.ndarray, command_new: np.ndarray,
+    def advance(self, before_switch: np.ndarray, after_switch: np.ndarray,
                 disturbance_per_substep: np.ndarray | None) -> None:
-        """One control period: commands (2,) each, disturbances (substeps, nd) or None."""
+        """One control period: the commands (2,) acting before and from ``switch_s``,
+        disturbances (substeps, nd) or None."""
         w, first = self.work, self._command.start
         for (_, new_command, j), length_index in zip(self.pieces, self._piece_length_index,
                                                      strict=True):
-            w[first], w[first + 1] = command_new if new_command else command_previous
+            w[first], w[first + 1] = after_switch if new_command else before_switch
             if disturbance_per_substep is not None:
                 w[self._disturbance] = disturbance_per_substep[j]
             self._advance_piece(length_index)
