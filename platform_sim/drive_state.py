@@ -10,7 +10,7 @@ The plant node maps its services, watchdogs and /diagnostics onto this class; th
 runner steps the same class, so alarms, e-stops and resets give the same numbers in both.
 """
 from platform_sim.contract import PlatformMeasurement
-from platform_sim.machine import EmulatedMachine, PlantFault
+from platform_sim.machine import NO_FORCE, EmulatedMachine, PlantFault
 
 SERVO_ON, SERVO_OFF, EMERGENCY_STOP, ALARM, FAULT = (
     "servo on", "servo off", "emergency stop", "alarm", "fault")
@@ -18,7 +18,6 @@ LATCHED = (EMERGENCY_STOP, ALARM, FAULT)
 SATURATION_THRESHOLD = 0.999
 """A motor counts as saturated at this fraction of its force limit (the lag never quite
 reaches the clipped command)."""
-_ZERO = (0.0, 0.0)
 
 
 class Drives:
@@ -87,11 +86,15 @@ class Drives:
     def advance(self, force_command_n) -> PlatformMeasurement:
         """One period of the machine with the command, or zero force if the drives are not on.
 
+        A disabled period also discards the commands sent before that have not begun to act
+        (a delay beyond one period), so none acts after a stop or once the drives are back.
         Raises what ``EmulatedMachine.advance`` raises; a PlantFault latches the ``fault``
         state. May raise the saturation alarm for the next period on.
         """
+        if not self.enabled:
+            self.machine.discard_pending_commands()
         try:
-            measurement = self.machine.advance(force_command_n if self.enabled else _ZERO)
+            measurement = self.machine.advance(force_command_n if self.enabled else NO_FORCE)
         except PlantFault as exc:
             self.state, self.cause = FAULT, f"plant fault: {exc}"
             raise

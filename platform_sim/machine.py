@@ -14,6 +14,7 @@ from platform_sim.model.integrator import PiecewiseExactIntegrator
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
 
 FIDELITIES = ("analytical", "high_fidelity")
+NO_FORCE = (0.0, 0.0)
 
 MAX_SUBSTEP_S = 1e-3
 """Longest substep without disturbances: the default substep count is ``ceil(period / this)``.
@@ -38,9 +39,11 @@ class EmulatedMachine:
     Notes
     -----
     Per period k (length T, ``period_ns`` exactly): the command passed to ``advance`` is
-    clipped to ``+-force_limit_n`` and held; the previous period's command acts for
-    ``computation_delay_s`` into the period; the current loop lags it with
-    ``tau F' = F_cmd - F``. The returned measurement is taken at the end of the period,
+    clipped to ``+-force_limit_n``; it acts from ``computation_delay_s`` after the period's
+    start (up to two periods later, ``DriveParameters.split_delay``) until the next one takes
+    over, so the machine holds the last two commands (zero after ``reset``); the current loop
+    lags the acting command with ``tau F' = F_cmd - F``. The returned measurement is taken
+    at the end of the period,
     ``t = (k + 1) T``: positions and velocities in contract.STATE_JOINTS order, the scales
     ``y + x_s yaw - z_s roll`` at the motors' x (``x_s = -d1, +d2``) and the scales' height
     z_s, rounded (half to even) to the scale resolution; the scale velocities are the true
@@ -63,9 +66,7 @@ class EmulatedMachine:
     def _build(self, platform: PlatformParameters, drive: DriveParameters,
                disturbances: Disturbances | None) -> None:
         """Model and integrator for these parameters (ValueError before any change)."""
-        if drive.computation_delay_s > self.period_s:
-            raise ValueError(f"computation_delay_s: {drive.computation_delay_s} s is longer"
-                             f" than the period {self.period_s} s")
+        delay_periods, switch_s = drive.split_delay(self.period_s)
         if disturbances is not None and disturbances.is_zero:
             disturbances = None
         substeps = self._requested_substeps or self.default_substeps(self.period_s, disturbances)
@@ -73,8 +74,9 @@ class EmulatedMachine:
                  else HighFidelityPlatform(platform))
         integrator = PiecewiseExactIntegrator(
             model.linear_plant, drive.current_loop_time_constant_s, self.period_s, substeps,
-            drive.computation_delay_s)
+            switch_s)
         self.platform, self.drive, self.model, self.integrator = platform, drive, model, integrator
+        self._delay_periods = delay_periods
         self.substeps = substeps
         self.disturbances = disturbances
         self._substep_middles_s = (np.arange(substeps) + 0.5) * (self.period_s / substeps)
@@ -87,10 +89,11 @@ class EmulatedMachine:
                     disturbances: Disturbances | None = None) -> None:
         """New platform, drive and disturbance parameters from the next period on.
 
-        The state (friction contacts stuck or sliding included), the step and the held command
-        carry over, so a live parameter change acts like a change of the machine between two
-        periods. ValueError, and the machine unchanged, if the new set does not fit (a delay
-        longer than the period, a travel limit the platform is already beyond).
+        The state (friction contacts stuck or sliding included), the step and the commands
+        sent carry over, so a live parameter change acts like a change of the machine between
+        two periods (a new delay: the commands really sent act by it). ValueError, and the
+        machine unchanged, if the new set does not fit (a delay longer than two periods, a
+        travel limit the platform is already beyond).
         """
         state, stuck = self.integrator.state.copy(), list(self.integrator.stuck)
         travel = float(self._measurement.position[Y])
@@ -133,7 +136,7 @@ class EmulatedMachine:
         if abs(state[self.model.position_index("platform_y")]) > self._travel_limit_m:
             raise ValueError(f"platform_y: beyond the travel limit +-{self._travel_limit_m} m")
         self.integrator.reset(state)
-        self._previous_command_n = (0.0, 0.0)
+        self._sent_commands_n = (NO_FORCE, NO_FORCE)  # the last two, newest first
         self._step_index = 0
         self._fault: str | None = None
         self._measurement = self._measure()
@@ -150,6 +153,16 @@ class EmulatedMachine:
     @property
     def measurement(self) -> PlatformMeasurement:
         return self._measurement
+
+    def discard_pending_commands(self) -> None:
+        """Zero the commands sent that have not begun to act (the drives were disabled).
+
+        The command acting now runs on to this period's switch, as a delay within one period
+        lets the previous command do; the one that would take over there (a delay beyond one
+        period) never acts, nor does anything after the drives come back.
+        """
+        if self._delay_periods:
+            self._sent_commands_n = (NO_FORCE, self._sent_commands_n[1])
 
     def advance(self, force_command_n) -> PlatformMeasurement:
         """Apply the motor force commands (2,) in N for one period; the measurement at its end.
@@ -174,8 +187,12 @@ class EmulatedMachine:
         if self.disturbances is not None:
             disturbance = self.disturbances.inputs(self._step_index * self.period_s
                                                    + self._substep_middles_s)
-        self.integrator.advance(self._previous_command_n, clipped, disturbance)
-        self._previous_command_n = clipped
+        last, before_last = self._sent_commands_n
+        if self._delay_periods == 0:
+            self.integrator.advance(last, clipped, disturbance)
+        else:
+            self.integrator.advance(before_last, last, disturbance)
+        self._sent_commands_n = (clipped, last)
         self._step_index += 1
         self._measurement = self._measure()
         return self._measurement

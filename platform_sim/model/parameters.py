@@ -225,6 +225,11 @@ class PlatformParameters:
         return -self.lateral_stiffness_n_m * self.mu_s * float(np.sum(x * np.abs(y)))
 
 
+MAX_DELAY_PERIODS = 2
+"""The longest computation delay, in control periods, that the emulated drives hold commands
+for (the last two commands sent)."""
+
+
 @dataclass(frozen=True)
 class DriveParameters:
     """The two emulated servo drives and their scales.
@@ -232,11 +237,11 @@ class DriveParameters:
     Notes
     -----
     Per motor: the force command is clipped to ``+-force_limit_n`` and passes a first-order
-    current-loop lag ``tau F' = F_cmd - F`` with ``tau = 1 / (2 pi f_c)``. The command is
-    sampled and held over the control period; the previous period's command keeps acting for
-    ``computation_delay_s`` into the period (0 <= delay <= period, checked by the machine,
-    which knows the period). Each scale reads its motor's travel, quantised to
-    ``scale_resolution_m``.
+    current-loop lag ``tau F' = F_cmd - F`` with ``tau = 1 / (2 pi f_c)``. The command
+    answering the state of ``t_k`` acts from ``t_k + computation_delay_s`` to the next
+    command's start, one period later (``split_delay``; at most ``MAX_DELAY_PERIODS``
+    periods, checked against the period by the machine). Each scale reads its motor's travel,
+    quantised to ``scale_resolution_m``.
     """
 
     force_limit_n: float = field(default=300.0, metadata=spec(
@@ -248,8 +253,9 @@ class DriveParameters:
     scale_resolution_m: float = field(default=1e-7, metadata=spec(
         "resolution (quantum) of each linear scale", unit="m", low=1e-12, high=1e-3))
     computation_delay_s: float = field(default=0.0, metadata=spec(
-        "time into the period for which the previous command still acts", unit="s", low=0.0,
-        high=1.0))
+        "time from the state a command answers to the command acting (the drive's computation"
+        f" and transfer); at most {MAX_DELAY_PERIODS} control periods (loop.period_s), the"
+        " machine refuses more", unit="s", low=0.0, high=1.0))
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -257,3 +263,21 @@ class DriveParameters:
     @property
     def current_loop_time_constant_s(self) -> float:
         return 1.0 / (2.0 * np.pi * self.current_loop_bandwidth_hz)
+
+    def split_delay(self, period_s: float) -> tuple[int, float]:
+        """``computation_delay_s = m T + r`` as (m whole periods, the switch r into the period).
+
+        In period ``[t_k, t_(k+1))`` command ``u_(k-m-1)`` acts until ``t_k + r``, then
+        ``u_(k-m)``. Up to one period m = 0 and r = the delay (one held command, so one period
+        is the previous command throughout); beyond it m = 1 and r = delay - T in (0, T] (two
+        periods: the command before the previous one throughout). ValueError beyond
+        ``MAX_DELAY_PERIODS`` periods: the drive holds only that many commands.
+        """
+        delay_s = self.computation_delay_s
+        if delay_s > MAX_DELAY_PERIODS * period_s:
+            raise ValueError(f"computation_delay_s: {delay_s} s is longer than"
+                             f" {MAX_DELAY_PERIODS} control periods ({MAX_DELAY_PERIODS} x"
+                             f" {period_s} s), the longest delay the drive emulates")
+        if delay_s <= period_s:
+            return 0, delay_s
+        return 1, delay_s - period_s  # exact (Sterbenz): T < delay <= 2 T

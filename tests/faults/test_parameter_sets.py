@@ -53,8 +53,9 @@ def test_plant_parameter_sets_apply_from_the_next_step_or_are_refused(ros_graph)
     assert get(ros_graph, "/platform_sim", "drive.force_limit_n") == 10.0
 
     # Refused, each naming the parameter and why; nothing changes.
-    assert refused(ros_graph.set_parameters("/platform_sim", {"drive.computation_delay_s": 0.005}),
-                   "computation_delay_s", "longer than the period")
+    assert refused(ros_graph.set_parameters("/platform_sim",
+                                            {"drive.computation_delay_s": 0.0025}),
+                   "computation_delay_s: 0.0025 s is longer than 2 control periods")
     assert refused(ros_graph.set_parameters("/platform_sim", {"drive.force_limit_n": -1.0}),
                    "force_limit_n")
     assert refused(ros_graph.set_parameters("/platform_sim", {"fidelity": "high_fidelity"}),
@@ -67,8 +68,23 @@ def test_plant_parameter_sets_apply_from_the_next_step_or_are_refused(ros_graph)
         atomically=True), "computation_delay_s")
     assert get(ros_graph, "/platform_sim", "drive.force_limit_n") == 10.0
     assert 9.9 < peak_force_after(len(states)) <= 10.0  # alive, and unchanged
-    fidelity, limit = describe(ros_graph, "/platform_sim", "fidelity", "drive.force_limit_n")
+    fidelity, limit, delay = describe(ros_graph, "/platform_sim", "fidelity",
+                                      "drive.force_limit_n", "drive.computation_delay_s")
     assert fidelity.read_only and not limit.read_only
+    assert "at most 2 control periods" in delay.description
+
+    def pushing_with_the_command_before_last(count: int) -> bool:
+        """Whether each state's force has the sign of the command answering the state two
+        steps back (alternating commands: a delay of 1.5 periods), else the one before."""
+        ros_graph.wait_for(lambda: len(states) > count + 50, 30, "50 more states")
+        decoded = [messages.decode_state(s) for s in states[count + 2:count + 50]]
+        return all(bool((m.applied_force_n > 0.0).all()) == (m.time_ns // 1_000_000 % 2 == 1)
+                   for m in decoded)
+
+    assert not pushing_with_the_command_before_last(len(states))
+    ok = ros_graph.set_parameters("/platform_sim", {"drive.computation_delay_s": 0.0015})
+    assert ok[0].successful, ok[0].reason
+    assert pushing_with_the_command_before_last(len(states))
 
 
 INVALID_DESIGNS = {"smc": ("sliding_pole_travel", 5.0, "SMC design fails its checks"),

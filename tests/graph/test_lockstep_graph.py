@@ -100,6 +100,18 @@ def test_graph_run_equals_the_in_process_run_exactly(recorded):
         assert np.array_equal(getattr(graph, name), getattr(alone, name)), name
 
 
+def test_graph_run_with_a_delay_over_one_period_equals_the_in_process_run(tmp_path):
+    """1.5 periods of computation delay: the plant node's drives hold the last two commands
+    exactly as the in-process machine does."""
+    experiment = short_cyclic("pdf", drive={"computation_delay_s": 1.5e-3})
+    result = run_experiment(experiment, tmp_path / "bag", options=RunOptions(show_progress=False))
+    graph, alone = load_run(result.bag), run_in_process(experiment)
+    for name in ("state_time_ns", "position", "velocity", "applied_force_n", "command_force_n"):
+        assert np.array_equal(getattr(graph, name), getattr(alone, name)), name
+    undelayed = run_in_process(short_cyclic("pdf"))
+    assert not np.array_equal(graph.applied_force_n, undelayed.applied_force_n)
+
+
 # A slide with more friction (so that a stop brakes it within the travel), drives too weak to
 # catch up after a stop (the saturation alarm fires), and a 5 mm following-error limit.
 ALARMING = Experiment.from_dict({

@@ -4,9 +4,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from drive_lag import lagged_forces
 
 from experiment_runner.experiment import Experiment
-from experiment_runner.inprocess import run_in_process
+from experiment_runner.inprocess import DRIVE_EVENTS, run_in_process
 from platform_sim.config import PlantConfig
 from platform_sim.contract import Y
 from platform_sim.drive_state import ALARM, EMERGENCY_STOP, FAULT, SERVO_OFF, SERVO_ON, Drives
@@ -62,6 +63,32 @@ def test_servo_on_is_refused_while_the_stop_is_latched_and_reset_clears_it():
     assert np.all(d.advance([50.0, 50.0]).applied_force_n > 0.0)
 
 
+@pytest.mark.parametrize("delay_periods", [0.3, 1.0, 1.5, 2.0])
+@pytest.mark.parametrize("stop, restart", [("emergency_stop", "reset_alarm"),
+                                           ("servo_off", "servo_on")])
+def test_a_disabled_drive_cancels_the_commands_that_had_not_started(delay_periods, stop,
+                                                                    restart):
+    """Disabled from step 6 to step 7 (one period): the command acting at t_6 runs on until
+    the next one would have started; no command sent before t_7 starts later, so none acts
+    after the stop or once the drives are back (as a delay within one period always had it)."""
+    period = 1e-3
+    d = drives(drive={"computation_delay_s": delay_periods * period})
+    commands = 40.0 + 10.0 * np.arange(14)[:, None] * [1.0, -0.5]
+    measured = []
+    for k, command in enumerate(commands):
+        if k == 6:
+            DRIVE_EVENTS[stop](d, None)
+        if k == 7:
+            assert DRIVE_EVENTS[restart](d, None)[0]
+        measured.append(d.advance(command).applied_force_n)
+    reaching = commands.copy()
+    not_started = [j for j in range(6) if j + delay_periods > 6]
+    reaching[not_started + [6]] = 0.0  # and the one sent while disabled
+    expected = lagged_forces(reaching, [delay_periods] * len(commands),
+                             d.machine.drive.current_loop_time_constant_s / period)
+    np.testing.assert_allclose(measured, expected, rtol=1e-9, atol=1e-9)
+
+
 def test_saturation_alarm_fires_once_the_limit_is_held_for_its_time():
     d = drives(saturation_alarm_s=0.01, drive={"force_limit_n": 20.0})
     steps = 0
@@ -115,6 +142,21 @@ def test_a_live_force_limit_clamps_from_the_next_period_and_a_bad_one_changes_no
                               dataclasses.replace(config.drive, computation_delay_s=0.01))
     assert np.array_equal(d.machine.integrator.state, before)
     assert d.machine.drive.force_limit_n == 10.0
+
+
+def test_a_live_delay_beyond_two_periods_is_refused_and_changes_nothing():
+    commands = np.sin(np.arange(60) / 5.0)[:, None] * [30.0, 20.0]
+    plain, asked = (drives(drive={"computation_delay_s": 1.5e-3}) for _ in range(2))
+    platform, drive = asked.machine.platform, asked.machine.drive
+    for k, command in enumerate(commands):
+        if k == 20:
+            with pytest.raises(ValueError, match=r"^computation_delay_s: 0\.0025 s is longer"
+                                                 r" than 2 control periods"):
+                asked.machine.reconfigure(platform, dataclasses.replace(
+                    drive, computation_delay_s=2.5e-3))
+        a, b = plain.advance(command), asked.advance(command)
+        assert np.array_equal(a.position, b.position), k
+        assert np.array_equal(a.applied_force_n, b.applied_force_n), k
 
 
 class _LawWithAlarm:

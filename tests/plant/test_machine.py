@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from drive_lag import lagged_forces
 
 from platform_sim.contract import (
     PITCH,
@@ -94,24 +95,96 @@ def test_a_vibration_bounded_by_the_force_limits_is_not_a_fault(fidelity):
     assert np.abs(m.measurement.applied_force_n).max() <= 300.0
 
 
+COMMANDS = np.array([[100.0, -50.0], [1000.0, 20.0], [-1000.0, -1000.0], [0.0, 0.0],
+                     [250.0, 120.0], [-80.0, 300.0], [0.0, 0.0], [0.0, 0.0]])
+
+
 @pytest.mark.parametrize("fidelity", FIDELITIES)
-@pytest.mark.parametrize("delay_s", [0.0, 3e-4, 1e-3])
-def test_commands_are_held_delayed_lagged_and_clipped(fidelity, delay_s):
-    """Per period: the old command acts for the delay, the new one after it, both through
-    the first-order lag tau = 1 / (2 pi f_c), both clipped to the force limit."""
-    drive = DriveParameters(computation_delay_s=delay_s, force_limit_n=300.0)
-    tau = 1.0 / (2 * math.pi * drive.current_loop_bandwidth_hz)
+@pytest.mark.parametrize("delay_periods", [0.0, 0.3, 1.0, 1.5, 2.0])
+def test_commands_are_held_delayed_lagged_and_clipped(fidelity, delay_periods):
+    """Each command acts from the delay after its period's start until the next one starts
+    (up to two periods later), through the first-order lag tau = 1 / (2 pi f_c), clipped to
+    the force limit."""
     period = 1e-3
+    drive = DriveParameters(computation_delay_s=delay_periods * period, force_limit_n=300.0)
     m = machine(fidelity, drive)
     m.reset()
-    applied, old = np.zeros(2), np.zeros(2)
-    for command in ([100.0, -50.0], [1000.0, 20.0], [-1000.0, -1000.0], [0.0, 0.0]):
-        new = np.clip(command, -300.0, 300.0)
-        at_switch = old + (applied - old) * math.exp(-delay_s / tau)
-        applied = new + (at_switch - new) * math.exp(-(period - delay_s) / tau)
-        np.testing.assert_allclose(m.advance(command).applied_force_n, applied, rtol=1e-9,
-                                   atol=1e-9)
-        old = new
+    measured = [m.advance(command).applied_force_n for command in COMMANDS]
+    expected = lagged_forces(np.clip(COMMANDS, -300.0, 300.0), [delay_periods] * len(COMMANDS),
+                             drive.current_loop_time_constant_s / period)
+    np.testing.assert_allclose(measured, expected, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("fidelity", FIDELITIES)
+def test_a_live_delay_change_acts_from_the_next_period_on_the_commands_sent(fidelity):
+    """0.3 T to 1.7 T between periods 4 and 5: period 5 switches at 0.7 T from command 3 to
+    command 4 (the commands sent; command 4 has acted already), and periods 0 to 4 are as if
+    nothing had changed."""
+    period = 1e-3
+    drive = DriveParameters(computation_delay_s=0.3 * period, force_limit_n=300.0)
+    changed, steady = machine(fidelity, drive), machine(fidelity, drive)
+    changed.reset()
+    steady.reset()
+    measured = []
+    for k, command in enumerate(COMMANDS):
+        if k == 5:
+            changed.reconfigure(PLATFORM, dataclasses.replace(drive, computation_delay_s=1.7e-3))
+        measured.append(changed.advance(command).applied_force_n)
+        if k < 5:
+            assert np.array_equal(steady.advance(command).position, changed.measurement.position)
+    expected = lagged_forces(np.clip(COMMANDS, -300.0, 300.0), [0.3] * 5 + [1.7] * 3,
+                             drive.current_loop_time_constant_s / period)
+    np.testing.assert_allclose(measured, expected, rtol=1e-9, atol=1e-9)
+
+
+def frictionless_step_response(fidelity: str, delay_s: float, period_s: float = 1e-3,
+                               step_at: int = 5, steps: int = 80) -> np.ndarray:
+    """Positions and velocities (steps + 1, 16) from rest for a force step commanded at
+    ``step_at``, on the frictionless plant (an exact linear system)."""
+    platform = dataclasses.replace(PLATFORM, mu_s=0.0)
+    m = machine(fidelity, DriveParameters(computation_delay_s=delay_s, scale_resolution_m=1e-12),
+                period_s, platform=platform)
+    assert not m.integrator.friction_active
+    first = m.reset()
+    out = [np.r_[first.position, first.velocity]]
+    for k in range(steps):
+        measurement = m.advance([3.0, 1.0] if k >= step_at else [0.0, 0.0])
+        out.append(np.r_[measurement.position, measurement.velocity])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("fidelity", FIDELITIES)
+def test_a_step_beyond_one_period_of_delay_is_the_undelayed_response_shifted(fidelity):
+    """A step commanded at t_5: at rest until t_5 + D, then the D = 0 response shifted by D.
+    Two periods: that of D = 0 two samples later, bit for bit; 1.5 periods: that of 0.5 one
+    sample later, bit for bit, and to rounding that of D = 0 on a machine at half the period
+    stepped at t_5 + D (the shift in continuous time)."""
+    period = 1e-3
+    undelayed = frictionless_step_response(fidelity, 0.0)
+    two = frictionless_step_response(fidelity, 2 * period)
+    assert not two[:8].any() and two[8].any()  # at rest at t_7 = t_5 + 2 T, moving after
+    assert np.array_equal(two[2:], undelayed[:-2])
+    one_and_a_half = frictionless_step_response(fidelity, 1.5 * period)
+    assert not one_and_a_half[:7].any() and one_and_a_half[7].any()  # t_5 + 1.5 T in period 6
+    half = frictionless_step_response(fidelity, 1.5 * period - period)
+    assert np.array_equal(one_and_a_half[1:], half[:-1])
+    fine = frictionless_step_response(fidelity, 0.0, period / 2, step_at=13, steps=160)[::2]
+    scale = np.abs(fine).max(axis=0) + 1e-300
+    np.testing.assert_allclose(one_and_a_half / scale, fine / scale, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("delay_periods", [0.5, 1.5, 2.0])
+def test_reset_forgets_the_commands_sent(delay_periods):
+    """After a reset no command sent before it acts, however long the delay."""
+    drive = DriveParameters(computation_delay_s=delay_periods * 1e-3)
+    m = machine("analytical", drive)
+    m.reset()
+    for _ in range(3):
+        m.advance([50.0, 50.0])
+    m.reset()
+    for _ in range(3):
+        assert not np.any(m.advance([0.0, 0.0]).applied_force_n)
+        assert not np.any(m.integrator.state)
 
 
 @pytest.mark.parametrize("fidelity", FIDELITIES)

@@ -68,10 +68,27 @@ def test_bad_drive_parameters_are_rejected_naming_the_field(changes, field_name)
         DriveParameters(**changes)
 
 
-def test_delay_longer_than_the_period_is_rejected():
-    with pytest.raises(ValueError, match="^computation_delay_s"):
+@pytest.mark.parametrize("periods", [0.0, 0.3, 1.0, 1.5, 2.0])
+def test_a_delay_splits_into_whole_periods_and_a_switch_within_the_period(periods):
+    """D = m T + r exactly; up to one period m = 0 (one period: the previous command for the
+    whole period, as ever), beyond it m = 1 and 0 < r <= T (two periods: r = T)."""
+    period = 1e-3
+    delay = periods * period
+    whole, switch = DriveParameters(computation_delay_s=delay).split_delay(period)
+    assert whole * period + switch == delay
+    assert whole == (0 if delay <= period else 1)
+    assert 0.0 <= switch <= period and (whole == 0 or switch > 0.0)
+
+
+def test_a_delay_up_to_two_periods_builds_and_a_longer_one_is_refused_naming_the_limit():
+    period = 1e-3
+    for delay in (period, 1.5 * period, 2 * period):
         EmulatedMachine("analytical", PlatformParameters(),
-                        DriveParameters(computation_delay_s=2e-3), 1e-3)
+                        DriveParameters(computation_delay_s=delay), period)
+    with pytest.raises(ValueError, match=r"^computation_delay_s: 0\.0025 s is longer than 2"
+                                         r" control periods \(2 x 0\.001 s\)"):
+        EmulatedMachine("analytical", PlatformParameters(),
+                        DriveParameters(computation_delay_s=2.5e-3), period)
 
 
 def test_bad_disturbances_are_rejected_naming_the_field():

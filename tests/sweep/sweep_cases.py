@@ -14,7 +14,7 @@ def tiny_sweep(**changes) -> sweeps.Sweep:
     return sweeps.Sweep.from_dict({
         "experiment": EXPERIMENT,
         "grid": {"controller_parameters.pk1v": [800.0, 1600.0, 3200.0],
-                 DELAY: [0.0, 0.002]},
+                 DELAY: [0.0, 0.0025]},
         "random": {"samples": 2, "seed": 7,
                    "uniform": {"plant.platform.payload_mass_kg": [0.0, 5.0]}},
         **changes})

@@ -72,7 +72,7 @@ def test_pool_of_two_gives_the_table_of_one_process_and_failed_points_are_rows(t
     assert header[:5] == ["point", "controller_parameters.pk1v", DELAY,
                           "plant.platform.payload_mass_kg", "seed"]
     failed = [r for r in rows if r["status"] != "ok"]
-    assert {float(r[DELAY]) for r in failed} == {0.002} and len(failed) == 6
+    assert {float(r[DELAY]) for r in failed} == {0.0025} and len(failed) == 6
     assert all("computation_delay_s" in r["status"] and "\n" not in r["status"] for r in failed)
     # an ok row holds exactly the numeric metrics of analyse-bag's summary of that point
     point = sweep.points()[4]
