@@ -421,7 +421,7 @@ def reduce_main(argv: list[str] | None = None) -> int:
     p.add_argument("--period", type=float, help="the drive's period (s), overriding the"
                    " plant's")
     p.add_argument("--delay-periods", type=float, default=1.0,
-                   help="computation delay in periods (0..1; 1: one sample, as in the notes)")
+                   help="computation delay in periods (0..2; 1: one sample, as in the notes)")
     p.add_argument("--factors", type=float, nargs="+", default=DEFAULT_FACTORS,
                    help="gain reduction factors of the table")
     p.add_argument("--factor", type=float, help="the factor to write (default: the sampled"

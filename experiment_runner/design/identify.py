@@ -163,26 +163,30 @@ def drive_forces(command_n: np.ndarray, drive: DriveParameters,
     -----
     Command k (answering sample k, already clipped to the force limit) acts from
     ``t_k + delta`` (delta the computation delay) to ``t_(k+1) + delta``, through the current
-    loop ``tau F' = u - F``.
+    loop ``tau F' = u - F``. With ``delta = m T + r`` (``DriveParameters.split_delay``) the
+    commands acting in period k are ``a_(k-1)`` until ``t_k + r``, then ``a_k``, with
+    ``a_k = u_(k-m)`` (zero before the first command).
     Over period k, with ``G = int F``, ``H = int G`` from ``t_k``, the two pieces' exact maps
     give F(t_(k+1)) and ``G_k = G(T)``, ``H_k = H(T)`` as linear combinations of
-    ``F(t_k), u_(k-1), u_k``. The triangle-weighted mean over ``[t_(k-1), t_(k+1)]``,
+    ``F(t_k), a_(k-1), a_k``. The triangle-weighted mean over ``[t_(k-1), t_(k+1)]``,
     ``(1/T^2) int (T - |s|) F(t_k + s) ds``, is ``(H_k + T G_(k-1) - H_(k-1)) / T^2``: it is
     what the second difference of the position integrates, exactly, whatever happens between
     the samples (the force is a lagged staircase, far from band-limited).
     """
-    tau, delay = drive.current_loop_time_constant_s, drive.computation_delay_s
-    period_map = _piece_map(tau, period_s - delay) @ _piece_map(tau, delay)
-    # columns: the response of [F, G, H] at t_(k+1) to F(t_k), u_(k-1), u_k
+    tau = drive.current_loop_time_constant_s
+    delay_periods, switch_s = drive.split_delay(period_s)
+    period_map = _piece_map(tau, period_s - switch_s) @ _piece_map(tau, switch_s)
+    # columns: the response of [F, G, H] at t_(k+1) to F(t_k), a_(k-1), a_k
     coefficients = np.column_stack([
         period_map[:3, 0],
-        (_piece_map(tau, period_s - delay)[:3, :3] @ _piece_map(tau, delay)[:3, 3]),
-        _piece_map(tau, period_s - delay)[:3, 3]])
-    previous = np.vstack([np.zeros((1, 2)), command_n[:-1]])
+        (_piece_map(tau, period_s - switch_s)[:3, :3] @ _piece_map(tau, switch_s)[:3, 3]),
+        _piece_map(tau, period_s - switch_s)[:3, 3]])
+    acting = np.vstack([np.zeros((delay_periods, 2)), command_n])[:len(command_n)]
+    previous = np.vstack([np.zeros((1, 2)), acting[:-1]])
     a, b1, b0 = coefficients[0]
-    at_samples = signal.lfilter([0.0, b0, b1], [1.0, -a], command_n, axis=0)
+    at_samples = signal.lfilter([0.0, b0, b1], [1.0, -a], acting, axis=0)
     integrals = [coefficients[row, 0] * at_samples + coefficients[row, 1] * previous
-                 + coefficients[row, 2] * command_n for row in (1, 2)]
+                 + coefficients[row, 2] * acting for row in (1, 2)]
     g_k, h_k = integrals
     mean = h_k.copy()
     mean[1:] += period_s * g_k[:-1] - h_k[:-1]

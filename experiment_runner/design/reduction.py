@@ -105,10 +105,11 @@ def reduce_smc_to_pdf(smc_params: SmcParameters) -> PdfReduction:
 class SampledPlant:
     """The linear part of a plant (friction off) between the force commands and the scales.
 
-    ``x_(k+1) = phi x_k + now u_k + previous u_(k-1)``, ``y_k = c x_k``: x the model's state
-    with the two current-loop lags, u the commands, y the scales (unquantised); the exact
-    discretisation of the sample-and-hold with the computation delay delta (the previous
-    command acts for delta into the period; ``delta = T`` is one sample of delay).
+    ``x_(k+1) = phi x_k + now u_(k-m) + previous u_(k-m-1)``, ``y_k = c x_k``: x the model's
+    state with the two current-loop lags, u the commands, y the scales (unquantised); the
+    exact discretisation of the sample-and-hold with the computation delay ``m T + r``
+    (``DriveParameters.split_delay``: u_(k-m-1) acts for r into the period; one period is
+    m = 0, r = T, two are m = 1, r = T). ``delay_periods`` is m.
     """
 
     phi: np.ndarray
@@ -116,6 +117,7 @@ class SampledPlant:
     previous: np.ndarray
     c: np.ndarray
     period_s: float
+    delay_periods: int
 
     def response(self, frequency_hz: np.ndarray) -> np.ndarray:
         """P(e^(jwT)) from the commands to the scales: (F, 2, 2) complex."""
@@ -124,7 +126,8 @@ class SampledPlant:
         for f in np.atleast_1d(frequency_hz):
             z = np.exp(2j * np.pi * f * self.period_s)
             out.append(self.c @ np.linalg.solve(z * identity - self.phi,
-                                                self.now + self.previous / z))
+                                                self.now + self.previous / z)
+                       / z ** self.delay_periods)
         return np.array(out)
 
 
@@ -134,9 +137,12 @@ def with_period(plant: PlantConfig, period_s: float) -> PlantConfig:
 
 
 def sampled_plant(plant: PlantConfig, delay_s: float | None = None) -> SampledPlant:
-    """The ``SampledPlant`` of ``plant`` at its period (delay default: its drive's)."""
+    """The ``SampledPlant`` of ``plant`` at its period (delay default: its drive's; ValueError
+    beyond the drive's two periods)."""
     period = plant.loop.period_s
-    delay = plant.drive.computation_delay_s if delay_s is None else delay_s
+    drive = (plant.drive if delay_s is None
+             else dataclasses.replace(plant.drive, computation_delay_s=delay_s))
+    delay_periods, switch_s = drive.split_delay(period)
     model = (HighFidelityPlatform(plant.platform) if plant.fidelity == "high_fidelity"
              else AnalyticalPlatform(plant.platform))
     a, b, _, _ = current_loop_augmented(model.linear_plant,
@@ -152,9 +158,10 @@ def sampled_plant(plant: PlantConfig, delay_s: float | None = None) -> SampledPl
         exact = scipy.linalg.expm(block * length)
         return exact[:n, :n], exact[:n, n:]
 
-    before, during_before = hold(delay)
-    after, during_after = hold(period - delay)
-    return SampledPlant(after @ before, during_after, after @ during_before, c, period)
+    before, during_before = hold(switch_s)
+    after, during_after = hold(period - switch_s)
+    return SampledPlant(after @ before, during_after, after @ during_before, c, period,
+                        delay_periods)
 
 
 @dataclass(frozen=True)
@@ -171,7 +178,8 @@ class SampledLoop:
 
     (``z_k = w_k - y_k`` is the velocity-loop integrator; with Kpos = 0, w stays 0 and is left
     out.) ``gamma`` scales the loop gain (gain margins). The closed loop is
-    ``X_(k+1) = closed X_k``, ``X = [x, w_(k-1), y_(k-1), u_(k-1), filter states]``.
+    ``X_(k+1) = closed X_k``, ``X = [x, w_(k-1), y_(k-1), u_(k-1), u_(k-2), filter states]``
+    (u_(k-2) only for a delay beyond one period: the exact discrete delay, no approximation).
     """
 
     closed: np.ndarray
@@ -229,6 +237,7 @@ def sampled_loop(pdf: PdfParameters, plant: PlantConfig, gain_scale: float = 1.0
                          f" plant runs at {period} s")
     discrete = sampled_plant(plant, delay_s)
     phi, now, previous, c = discrete.phi, discrete.now, discrete.previous, discrete.c
+    n_held = 2 * (1 + discrete.delay_periods)  # u_(k-1), and u_(k-2) beyond one period
     n = phi.shape[0]
     g = pdf.velocity_gain_scale
     gain1, gain2, kpos = g * pdf.pk1v, g * pdf.pk2v, pdf.position_gain_per_s
@@ -240,16 +249,17 @@ def sampled_loop(pdf: PdfParameters, plant: PlantConfig, gain_scale: float = 1.0
     identity2 = np.eye(2)
     af2, bf2, cf2, df2 = (np.kron(identity2, m) for m in (af, bf, cf, df))
     n_f = af2.shape[0]
-    size = n + n_w + 2 + 2 + n_f
+    size = n + n_w + 2 + n_held + n_f
     ix = np.arange(n)
     iw = n + np.arange(n_w)
     iy = n + n_w + np.arange(2)
     iu = iy + 2
-    ie = n + n_w + 4 + np.arange(n_f)
+    iu2 = n + n_w + 4 + np.arange(n_held - 2)
+    ie = n + n_w + 2 + n_held + np.arange(n_f)
 
     def rows(**blocks) -> np.ndarray:
-        """A (k, size) map from named blocks of X: x, w, y, u, e."""
-        index = {"x": ix, "w": iw, "y": iy, "u": iu, "e": ie}
+        """A (k, size) map from named blocks of X: x, w, y, u (u_(k-1)), u2 (u_(k-2)), e."""
+        index = {"x": ix, "w": iw, "y": iy, "u": iu, "u2": iu2, "e": ie}
         height = next(iter(blocks.values())).shape[0]
         out = np.zeros((height, size))
         for name, block in blocks.items():
@@ -263,7 +273,13 @@ def sampled_loop(pdf: PdfParameters, plant: PlantConfig, gain_scale: float = 1.0
     command = gain_scale * (gain1 * (integral - measured) + gain2 * rate)  # c_k
     force = rows(e=cf2) + df2 @ command                     # u_k
     closed = np.zeros((size, size))
-    closed[ix] = phi @ rows(x=np.eye(n)) + now @ force + previous @ rows(u=identity2)
+    held = rows(u=identity2)
+    if discrete.delay_periods:  # (after the switch, before it): u_(k-1), u_(k-2)
+        acting = held, rows(u2=identity2)
+        closed[iu2] = held
+    else:  # u_k, u_(k-1)
+        acting = force, held
+    closed[ix] = phi @ rows(x=np.eye(n)) + now @ acting[0] + previous @ acting[1]
     if n_w:
         closed[iw] = integral
     closed[iy] = measured

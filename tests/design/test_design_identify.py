@@ -15,6 +15,7 @@ from experiment_runner.design.identify import (
     resonance_frequencies_hz,
     true_parameters,
 )
+from platform_sim.machine import EmulatedMachine
 from platform_sim.model.high_fidelity import HighFidelityPlatform
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
 
@@ -39,9 +40,23 @@ def test_the_drive_model_reproduces_the_applied_forces():
     np.testing.assert_allclose(at_samples, record.applied_force_n, rtol=0, atol=1e-9)
 
 
-def test_the_mean_force_is_the_triangle_weighted_mean_of_the_lagged_staircase():
+@pytest.mark.parametrize("delay_s", [3e-4, 1e-3, 1.5e-3, 2e-3])
+def test_the_drive_model_gives_the_machines_forces_for_any_delay(delay_s):
+    """drive_forces from the commands against the applied forces the machine reports."""
+    drive = DriveParameters(computation_delay_s=delay_s)
+    machine = EmulatedMachine("analytical", PlatformParameters(travel_limit_m=1.0), drive, 1e-3)
+    machine.reset()
+    command = np.random.default_rng(2).normal(scale=50.0, size=(40, 2))
+    applied = [machine.measurement.applied_force_n]
+    applied += [machine.advance(u).applied_force_n for u in command[:-1]]
+    at_samples, _ = drive_forces(command, drive, 1e-3)
+    np.testing.assert_allclose(at_samples, applied, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("delay_s", [3e-4, 1.5e-3])
+def test_the_mean_force_is_the_triangle_weighted_mean_of_the_lagged_staircase(delay_s):
     """Against a fine Euler integration of tau F' = u - F (10^4 steps per period)."""
-    drive = DriveParameters(computation_delay_s=3e-4)
+    drive = DriveParameters(computation_delay_s=delay_s)
     period, fine = 1e-3, 10_000
     command = np.random.default_rng(1).normal(scale=50.0, size=(12, 2))
     _, mean = drive_forces(command, drive, period)

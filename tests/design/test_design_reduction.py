@@ -14,6 +14,7 @@ from experiment_runner.design.reduction import (
     rigid_critical_factor,
     rigid_damping,
     sampled_loop,
+    sampled_plant,
     scaled_gains,
 )
 from experiment_runner.paper import at_paper_mass
@@ -47,14 +48,15 @@ def test_reduction_equals_the_closed_form_and_gives_the_papers_gains_at_their_ma
     assert reduction.dropped_yaw_stiffness < -0.9 * -PlatformParameters().k_e
 
 
+@pytest.mark.parametrize("delay_s", [1e-3, 1.5e-3, 2e-3])
 @pytest.mark.parametrize("options", [
     {}, {"position_gain_per_s": 2.0, "torque_filter_hz": 400.0, "notch_frequency_hz": 200.0}])
-def test_sampled_loop_matches_the_emulated_machine_without_friction(options):
+def test_sampled_loop_matches_the_emulated_machine_without_friction(options, delay_s):
     """The linear sampled loop against EmulatedMachine + PdfServo, friction off, a 1e-12 m
-    scale, one sample of delay, from a 0.1 mm offset: the same scales, sample for sample
-    (with the integral action and the force filters too)."""
+    scale, a delay of one to two samples, from a 0.1 mm offset: the same scales, sample for
+    sample (with the integral action and the force filters too)."""
     platform = dataclasses.replace(PlatformParameters(), mu_s=0.0)
-    drive = dataclasses.replace(ONE_SAMPLE_DELAY, scale_resolution_m=1e-12)
+    drive = DriveParameters(computation_delay_s=delay_s, scale_resolution_m=1e-12)
     plant = PlantConfig(platform=platform, drive=drive)
     pdf = dataclasses.replace(scaled_gains(HIGH, 4.0), **options)
     machine = EmulatedMachine("high_fidelity", platform, drive, 1e-3)
@@ -71,6 +73,20 @@ def test_sampled_loop_matches_the_emulated_machine_without_friction(options):
         np.testing.assert_allclose(scales, loop.plant.c @ state[:n_plant], rtol=0, atol=1e-11)
         measurement = machine.advance(servo.compute(measurement, ReferenceSample.at_rest()))
         state = loop.closed @ state
+
+
+def test_a_whole_period_more_delay_lags_the_sampled_plants_response_by_one_sample():
+    """P(e^(jwT)) at D = T + r is P at D = r times e^(-jwT); two periods is zero's twice."""
+    frequency_hz = np.array([3.0, 40.0, 200.0, 450.0])
+    lag = np.exp(-2j * np.pi * frequency_hz * 1e-3)[:, None, None]
+    for delay_s in (3e-4, 1e-3):
+        plant = PlantConfig(drive=DriveParameters(computation_delay_s=delay_s))
+        np.testing.assert_allclose(sampled_plant(plant, delay_s + 1e-3).response(frequency_hz),
+                                   sampled_plant(plant).response(frequency_hz) * lag,
+                                   rtol=1e-9)
+    np.testing.assert_allclose(sampled_plant(PlantConfig(), 2e-3).response(frequency_hz),
+                               sampled_plant(PlantConfig(), 0.0).response(frequency_hz)
+                               * lag ** 2, rtol=1e-9)
 
 
 @pytest.mark.parametrize("damping,unstable", [(400.0, True), (600.0, True), (900.0, False)])
