@@ -7,8 +7,9 @@
   error, and the settling against the payload (the paper's loading claim).
 - The K1 study of Fig. 12 as a map over K1 and the boundary layer phi1 (SMC, nominal plant).
 
-The computation delay spans 0 to one period: the machine holds the previous command for at
-most one period (``platform_sim.machine``), so longer delays are refused there.
+The computation delay spans 0 to two periods, the longest the machine emulates (it holds the
+last two commands, ``DriveParameters.split_delay``): drives slower than the nominal one-period
+delay are in the study too.
 ``run-paper-experiments`` runs the default size; ``robustness-study --full`` the full one.
 """
 import argparse
@@ -48,7 +49,7 @@ def uncertain_plant(period_s: float) -> dict[str, list[float]]:
             "plant.platform.mu_s": [0.001, 0.012],  # [0.003]
             "plant.platform.lateral_stiffness_n_m": [3e6, 4.8e7],  # [1.2e7], /4 to x4
             "plant.platform.vertical_stiffness_n_m": [3.75e6, 6e7],  # [1.5e7], /4 to x4
-            "plant.drive.computation_delay_s": [0.0, period_s]}  # [one period]
+            "plant.drive.computation_delay_s": [0.0, 2.0 * period_s]}  # [one period]
 
 
 def _base_experiment(name: str, size: StudySize) -> dict:

@@ -1,6 +1,10 @@
 """The report's robustness study at a tiny size: the sweeps it runs, its figures and section."""
+import pytest
+
 from experiment_runner.analysis import robustness
 from experiment_runner.sweep import OK, load_table
+from platform_sim.config import PlantConfig
+from platform_sim.parameter_spec import build_dataclass
 
 TINY = robustness.StudySize(monte_carlo_points=3, k1_values=2, phi1_values=2, record_s=0.6)
 
@@ -18,6 +22,18 @@ def test_both_controllers_meet_the_same_plants_and_the_map_covers_its_grid():
     k1_map = sweeps[robustness.K1_MAP].points()
     assert {(p.settings["controller_parameters.k1"], p.settings["controller_parameters.phi1"])
             for p in k1_map} == {(16.0, 0.04), (16.0, 0.24), (96.0, 0.04), (96.0, 0.24)}
+
+
+def test_the_delay_axis_spans_all_the_machine_emulates():
+    """From no delay to the longest the machine takes: a hair longer is refused."""
+    period = PlantConfig().loop.period_s  # the machines below run at it
+    low, high = robustness.uncertain_plant(period)["plant.drive.computation_delay_s"]
+    for delay in (low, high):
+        build_dataclass(PlantConfig, {"drive.computation_delay_s": delay}).build_machine()
+    with pytest.raises(ValueError, match="computation_delay_s"):
+        build_dataclass(PlantConfig, {"drive.computation_delay_s": high * (1 + 1e-9)}
+                        ).build_machine()
+    assert low == 0.0
 
 
 def test_the_study_writes_its_tables_and_the_report_section_draws_from_them(tmp_path):
