@@ -9,9 +9,9 @@ go on. Parameter sets are checked whole and apply from the next step, or are ref
 parameter's name and why; the read-only parameters (fidelity, period, ...) refuse every set.
 
 A process that hosts the node (the experiment runner does, to record) may pass a ``tap``: it is
-handed the exact CDR bytes of every step's /clock and state as they are published and of every
-command as it is applied, so a recorder in the same process needs no second DDS reader of the
-per-step topics.
+handed the exact CDR bytes of every command as it is applied and of every step's /clock and
+state just after they are published (so its work overlaps the controller's), and a recorder in
+the same process needs no second DDS reader of the per-step topics.
 """
 import time
 from collections.abc import Callable
@@ -124,24 +124,32 @@ class PlantNode(Node):
         return (loop.lockstep and 0 < loop.pause_at_step == self.protocol.step
                 and self.protocol.may_publish())
 
-    def _publish_if_allowed(self) -> None:
+    def _publish_if_allowed(self, tap: bool = True) -> bool:
+        """Publish the step's state unless it is held back; whether it was published (and,
+        with ``tap``, tapped)."""
         if self.drives.state == FAULT or not self.protocol.may_publish():
-            return
+            return False
         if self.paused:
             if self._announced_pause != self.protocol.step:
                 self._announced_pause = self.protocol.step
                 self._publish_diagnostics()
-            return
-        self._publish_state()
+            return False
+        self._publish_state(tap)
         self.protocol.mark_published()
         self._waiting_since = time.monotonic()
+        return True
 
-    def _publish_state(self) -> None:
+    def _publish_state(self, tap: bool = True) -> None:
+        clock_msg, state_msg = self._state_msgs
+        self.clock_pub.publish(clock_msg)
+        self.state_pub.publish(state_msg)
+        if tap:
+            self._tap_state()
+
+    def _tap_state(self) -> None:
         clock_msg, state_msg = self._state_msgs
         stamp_ns = self.measurement.time_ns
-        self.clock_pub.publish(clock_msg)
         self._tap(contract.CLOCK_TOPIC, clock_msg, stamp_ns)
-        self.state_pub.publish(state_msg)
         self._tap(contract.STATE_TOPIC, state_msg, stamp_ns)
 
     def _reject(self, reason: str, detail: str) -> None:
@@ -174,11 +182,16 @@ class PlantNode(Node):
             return
         step = self.protocol.step
         more = self._step(forces)
-        if self.protocol.step > step:  # applied (a rejected one is not in the tap)
-            self._tap(contract.COMMAND_TOPIC, cdr, stamp_ns)
+        published = False
         if more:
             self._state_msgs = self._messages_for(self.measurement)
-            self._publish_if_allowed()
+            published = self._publish_if_allowed(tap=False)
+        # The tap's work (a recorder's, a bridge's) while the controller computes, off the
+        # loop's critical path; in step order, the command first.
+        if self.protocol.step > step:  # applied (a rejected one is not in the tap)
+            self._tap(contract.COMMAND_TOPIC, cdr, stamp_ns)
+        if published:
+            self._tap_state()
 
     def _step(self, forces: np.ndarray) -> bool:
         """Advance one period; False if the step did not happen or the run is over."""
