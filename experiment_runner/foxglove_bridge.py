@@ -10,11 +10,13 @@ Examples::
 A Foxglove WebSocket server (foxglove.websocket.v1, on the Foxglove SDK) with one channel per
 topic: the topic's ros2msg schema, the same text our bags carry (experiment_runner.bag.schemas),
 and ``cdr`` encoding; every message is relayed as the CDR bytes that crossed DDS, with the log
-time a bag of this project gives it (the stamp it starts with: a step's simulated time). The
+time a bag of this project gives it (the stamp it starts with: a step's simulated time), in
+batches sent at least every 20 ms (``SEND_BATCH``). The
 server keeps at most ``--backlog`` messages per client and drops the oldest when a client does
 not read, so a slow or stalled client never holds the loop up. The standalone bridge reads the
-per-step topics best effort with a short keep-last queue: a DDS writer never waits for a best
-effort reader, so the bridge cannot back-pressure the lockstep loop either; in the runner, the
+per-step topics best effort, taking what its keep-last queues hold every 20 ms: a DDS writer
+never waits for a best effort reader, so the bridge cannot back-pressure the lockstep loop
+either; in the runner, the
 bridge takes the per-step bytes from the plant's tap (no DDS reader at all), as the recorder does.
 
 Live tuning: the protocol's parameters capability lists, gets and sets the ROS parameters of
@@ -26,6 +28,7 @@ value it then shows is the node's, unchanged). The services capability calls
 accepts is on /parameter_events, which the runner records.
 """
 import argparse
+import collections
 import contextlib
 import socket
 import sys
@@ -37,6 +40,7 @@ import foxglove
 import rclpy
 from foxglove.websocket import Capability
 from rcl_interfaces.msg import ParameterEvent
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -64,10 +68,17 @@ SERVICES = {"/platform/servo_on": "std_srvs/srv/SetBool",
             "/platform/emergency_stop": "std_srvs/srv/Trigger",
             "/platform/reset_alarm": "std_srvs/srv/Trigger"}
 DEFAULT_BACKLOG = 256  # messages per client (a quarter of a second of steps)
+# Messages are handed to the server in batches, from a thread of their own: per message, the
+# server's threads and a client each wake once per batch instead of once per message (a third
+# of the CPU at 1 kHz, measured), and a live view cannot tell 20 ms.
+SEND_BATCH = 64  # messages (a quarter of the backlog)
+SEND_INTERVAL_S = 0.02  # the longest a message waits for its batch
 REQUEST_TIMEOUT_S = 5.0
 SEND_GRACE_S = 0.5
-# A best-effort reader is never waited for by a writer; a short queue is all a live view needs.
-BEST_EFFORT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+# A best-effort reader is never waited for by a writer. The standalone bridge takes the per-step
+# messages every SEND_INTERVAL_S instead of waking per message (rclpy's executor costs tens of
+# microseconds a wake-up); the queue holds what arrives in between, with a margin.
+BEST_EFFORT_QOS = QoSProfile(depth=DEFAULT_BACKLOG, reliability=ReliabilityPolicy.BEST_EFFORT)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -129,11 +140,23 @@ class GraphGateway:
                  relay: Relay) -> None:
         self.node = rclpy.create_node("foxglove_bridge", context=context,
                                       start_parameter_services=False)
+        # The per-step topics on a node no executor spins: taken in batches (``_take_per_step``).
+        self._per_step_node = rclpy.create_node("foxglove_bridge_per_step", context=context,
+                                                start_parameter_services=False)
+        self._relay, self._per_step = relay, []
         for topic, type_name in subscriptions.items():
-            qos = (BEST_EFFORT_QOS if topic in PER_STEP_TOPICS else
-                   LATCHED_QOS if topic in LATCHED_TOPICS else EVENT_QOS)
+            if topic in PER_STEP_TOPICS:
+                subscription = self._per_step_node.create_subscription(
+                    message_class(type_name), topic, lambda cdr: None, BEST_EFFORT_QOS,
+                    raw=True)
+                self._per_step.append((subscription, topic, log_time_function(topic, type_name)))
+                continue
+            qos = LATCHED_QOS if topic in LATCHED_TOPICS else EVENT_QOS
             self.node.create_subscription(message_class(type_name), topic,
                                           _relaying(relay, topic, type_name), qos, raw=True)
+        if self._per_step:
+            self.node.create_timer(SEND_INTERVAL_S, self._take_per_step,
+                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._clients = {name: self.node.create_client(message_class(type_name), name)
                          for name, type_name in SERVICES.items()}
         self._parameter_clients: dict[str, AsyncParameterClient] = {}
@@ -155,6 +178,22 @@ class GraphGateway:
         self._executor.shutdown()
         self._thread.join(5)
         self.node.destroy_node()
+        self._per_step_node.destroy_node()
+
+    def _take_per_step(self) -> None:
+        """Relay what the per-step subscriptions hold, in log-time order (a step's /clock,
+        state and command in that order, as in a bag). ``handle.take_message`` is what rclpy's
+        executors call to take a message; rclpy has no public take."""
+        taken = []
+        for rank, (subscription, topic, log_time) in enumerate(self._per_step):
+            with subscription.handle:
+                while (message := subscription.handle.take_message(
+                        subscription.msg_type, True)) is not None:
+                    cdr = message[0]
+                    taken.append((log_time(cdr), rank, topic, cdr))
+        taken.sort(key=lambda item: item[:2])
+        for log_time_ns, _, topic, cdr in taken:
+            self._relay(topic, cdr, log_time_ns)
 
     def _wait(self, future, what: str):
         done = threading.Event()
@@ -314,6 +353,11 @@ class FoxgloveBridge:
             name="servo-emulator", host=host, port=port, supported_encodings=["cdr"],
             context=self.sdk_context, message_backlog_size=backlog, **options)
         self._reports = 0
+        self._outbox: collections.deque = collections.deque()  # (log, CDR bytes, log time)
+        self._batch_ready, self._closing = threading.Event(), False
+        self._sender = threading.Thread(target=self._send_batches, name="foxglove-sender",
+                                        daemon=True)
+        self._sender.start()
         if self.gateway is not None:
             self.gateway.start()
 
@@ -330,8 +374,23 @@ class FoxgloveBridge:
                 self.server.publish_parameter_values(values)
 
     def relay(self, topic: str, cdr: bytes, log_time_ns: int) -> None:
+        """Queue one message for the clients (sent within SEND_INTERVAL_S, in order)."""
         log = self._log.get(topic)
         if log is not None:
+            self._outbox.append((log, cdr, log_time_ns))
+            if len(self._outbox) >= SEND_BATCH:
+                self._batch_ready.set()
+
+    def _send_batches(self) -> None:
+        while not self._closing:
+            self._batch_ready.wait(SEND_INTERVAL_S)
+            self._batch_ready.clear()
+            self._send_queued()
+
+    def _send_queued(self) -> None:
+        outbox = self._outbox
+        while outbox:
+            log, cdr, log_time_ns = outbox.popleft()
             log(cdr, log_time_ns)
 
     def tee(self, tap: Callable[[str, bytes, int], None]) -> Callable[[str, bytes, int], None]:
@@ -371,6 +430,10 @@ class FoxgloveBridge:
         caller should hear it worked; a replay's client should get its last messages."""
         with self._calls:
             self._calls.wait_for(lambda: self._calls_in_flight == 0, REQUEST_TIMEOUT_S)
+        self._closing = True
+        self._batch_ready.set()
+        self._sender.join()
+        self._send_queued()
         time.sleep(SEND_GRACE_S)
         self.server.stop()
         if self.gateway is not None:

@@ -226,9 +226,12 @@ def test_no_client_can_touch_the_run_or_its_bag(baseline, tmp_path):
 
     recorded = set(recorded_states(with_bridge.bag))
     left, *staying = clients
-    for client in staying:  # whatever arrived is exactly what the bag holds
+    for client in staying:  # whatever arrived is exactly what the bag holds, in step order
         received = client.messages[client.subscriptions[contract.STATE_TOPIC]]
         assert received and set(received) <= recorded
+        for topic in PER_STEP_TOPICS:
+            times = [t for t, _ in client.messages[client.subscriptions[topic]]]
+            assert times == sorted(times), topic  # (step 0 repeats: the plant's handshake)
     assert 200 <= len(left.messages[left.subscriptions[contract.STATE_TOPIC]]) < experiment.steps
 
 
