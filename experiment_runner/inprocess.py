@@ -79,6 +79,20 @@ def run_in_process(experiment: Experiment,
                                                        "source": "in-process"})
 
 
+class AlarmStop(RuntimeError):
+    """An in-process run's drive or servo alarm latched: where the graph's runner ends a run."""
+
+
+def first_alarm(record: RunRecord) -> str | None:
+    """What latched first, a servo alarm or the drives' (e-stop, alarm, fault), or None; from
+    there an in-process run went on without force, so what follows is a stopped machine's."""
+    entry = next((entry for entry in record.diagnostics if entry.level == 2), None)
+    if entry is None:
+        return None
+    servo, drive = entry.values["servo_alarm"], entry.values["alarm"]
+    return servo if servo != "none" else f"{entry.values['drive_state']}: {drive}"
+
+
 def _entry(time_ns: int, drives: Drives, alarms: ServoAlarms) -> DiagnosticEntry:
     """The drive state and the servo alarm as one diagnostic (level 2 if either is latched)."""
     level = 2 if drives.latched or alarms.alarm else 0

@@ -12,7 +12,9 @@ Each point runs with ``experiment_runner.inprocess.run_in_process`` (the computa
 lockstep graph, bit for bit) and is analysed by ``analyse_cli.summarise`` (what ``analyse-bag
 --json`` prints); the numeric metrics, flattened with dots, become one row of the table. A
 point that fails (invalid value, plant fault, an exception, a worker lost for good) gets its
-one-line reason as ``status`` and the sweep goes on.
+one-line reason as ``status`` and the sweep goes on. So does a run whose drives or servo alarm
+latched (``alarm: <what, when>``): the graph's runner would end it there, and in-process it
+goes on without force, so its metrics (kept in the row) are those of a stopped machine.
 """
 import copy
 import csv
@@ -221,10 +223,12 @@ def point_row(sweep: Sweep, point: Point, metrics: Mapping[str, Any] | None,
 def evaluate(sweep: Sweep, point: Point) -> dict[str, str]:
     """Run one point in-process and analyse it: its table row (never raises)."""
     from experiment_runner.analyse_cli import summarise  # heavy: only where points run
-    from experiment_runner.inprocess import run_in_process
+    from experiment_runner.inprocess import first_alarm, run_in_process
     try:
         record = run_in_process(sweep.experiment_for(point))
-        return point_row(sweep, point, numeric_metrics(summarise(record)))
+        alarm = first_alarm(record)
+        status = OK if alarm is None else f"alarm: {alarm}"
+        return point_row(sweep, point, numeric_metrics(summarise(record)), status)
     except Exception as exc:  # noqa: BLE001 - a failed point is a row, not the sweep's end
         return point_row(sweep, point, None, one_line(exc))
 

@@ -65,7 +65,7 @@ from experiment_runner.design.reduction import (
 from experiment_runner.design.synthesis import synthesise_smc
 from experiment_runner.experiment import Experiment
 from experiment_runner.graph import RunOptions, run_experiment
-from experiment_runner.inprocess import run_in_process
+from experiment_runner.inprocess import AlarmStop, first_alarm, run_in_process
 from experiment_runner.processes import GraphError
 from platform_sim.config import LoopConfig, PlantConfig
 from platform_sim.machine import PlantFault
@@ -233,7 +233,11 @@ def _percent(value: float, reference: float) -> str:
 def run(experiment: Experiment, output: Path, in_process: bool) -> RunRecord:
     """The experiment through the graph (recorded to ``output/bags/<name>``) or in-process."""
     if in_process:
-        return run_in_process(experiment)
+        record = run_in_process(experiment)
+        alarm = first_alarm(record)
+        if alarm is not None:  # the graph's runner fails the run there: so does this one
+            raise AlarmStop(f"{experiment.name}: {alarm}")
+        return record
     result = run_experiment(experiment, output / "bags" / experiment.name,
                             output / "logs" / experiment.name, RunOptions(show_progress=True))
     return load_run(result.bag)
@@ -346,6 +350,9 @@ def _command(parse: Callable[[list[str]], argparse.Namespace],
         return 1
     except PlantFault as exc:
         print(f"the plant faulted in the in-process run: {exc}", file=sys.stderr)
+        return 1
+    except AlarmStop as exc:
+        print(f"the drives stopped in the in-process run: {exc}", file=sys.stderr)
         return 1
     except (ValueError, OSError, KeyError) as exc:
         print(f"invalid input: {exc}", file=sys.stderr)

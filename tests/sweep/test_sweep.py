@@ -122,3 +122,21 @@ def test_command_line_runs_a_sweep_file_and_refuses_a_bad_one(tmp_path, capsys):
     assert sweeps.main([str(path), "--output", str(tmp_path / "bad")]) == 2
     assert "grid.trajectory.nope: not a setting" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_point_whose_servo_alarm_latched_says_so_and_is_never_recorded(tmp_path):
+    """The graph's runner ends a run at its first alarm; in-process the run goes on without
+    force, so such a point is no ``ok`` (its metrics kept) and ``--record`` never picks it."""
+    limit = "controller_parameters.following_error_limit_m"
+    sweep = sweeps.Sweep.from_dict({"experiment": EXPERIMENT,
+                                    "grid": {limit: [0.0, 1e-4]}})  # the 5 mm step lags 0.1 mm
+    table = sweeps.run_sweep(sweep, tmp_path, workers=1, show_progress=False)
+    free, stopped = sweeps.load_table(tmp_path / "sweep.csv")
+    assert free["status"] == "ok"
+    assert stopped["status"].startswith("alarm: excess following error: ")
+    assert " at t = " in stopped["status"] and "\n" not in stopped["status"]
+    # the metrics kept are the stopped machine's: it never left home, the free one did
+    step = EXPERIMENT["trajectory"]["amplitude_m"]
+    assert abs(float(stopped["tracking.steady_state_error_m"])) > 0.99 * step
+    assert abs(float(free["tracking.steady_state_error_m"])) < 0.1 * step
+    assert sweeps.chosen_points(table, 2) == [0]
