@@ -5,9 +5,11 @@ with its in-process bridge (``--foxglove``, fed from the plant's tap) and one cl
 to every channel; the runner with a standalone ``foxglove-bridge`` process (a best-effort DDS
 reader of the per-step topics) and one client. The client is a process of its own, as Foxglove
 would be. Ratios are each round's against its own run without a bridge; the medians are
-reported (goal: at most 1.10). Beside them, the bridge's own work per step (the three relays
-the plant's tap makes) with and without a client: the part of the ratio the noise of a loaded
-host cannot hide.
+reported (goal: at most 1.10). Two counter-experiments split the standalone bridge's cost:
+the run with only its DDS side (``benchmarks.dds_reader polled``: no server, no client), and
+with a plain rclpy subscriber woken per message instead. Beside them, the bridge's own work per
+step (the three relays the plant's tap makes) with and without a client: the part of the ratio
+the noise of a loaded host cannot hide.
 
 ``python -m benchmarks.foxglove --seconds 10 --rounds 3`` runs it alone; ``make bench`` runs it
 as part of benchmarks.run.
@@ -80,6 +82,20 @@ def standalone_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
     return cost, int(received.strip() or 0)
 
 
+def dds_reader_us(e: Experiment, work: Path, mode: str) -> float:
+    """The run with one more reader of the per-step topics and nothing else
+    (benchmarks.dds_reader): the part of the standalone bridge's cost that is DDS's."""
+    with DomainLease() as lease:
+        domain = lease.domain_id
+    reader = subprocess.Popen([sys.executable, "-m", "benchmarks.dds_reader", mode],
+                              env=graph_environment(domain))
+    try:
+        time.sleep(2)  # up before the run, as the bridge is
+        return _run_us(e, work, domain_id=domain)
+    finally:
+        _stop(reader)
+
+
 def relay_us_per_step(steps: int = 20_000) -> dict:
     """The bridge's own work per step (three relays) with one client subscribed to every
     channel, and without a client: what the tap adds to the plant's process, free of the
@@ -112,18 +128,23 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
     """The runner's cost per step without a bridge and with a client on either bridge."""
     rows = []
     for r in range(rounds):
-        print(f"foxglove round {r + 1}/{rounds}: without, in-process, standalone bridge ...",
-              flush=True)
+        print(f"foxglove round {r + 1}/{rounds}: without, in-process, standalone bridge, DDS"
+              " readers ...", flush=True)
         without = _run_us(e, work / f"fox_none{r}")
         in_process, in_process_messages = in_process_bridge_us(e, work / f"fox_in{r}")
         standalone, standalone_messages = standalone_bridge_us(e, work / f"fox_alone{r}")
+        polled = dds_reader_us(e, work / f"fox_polled{r}", "polled")
+        callbacks = dds_reader_us(e, work / f"fox_callbacks{r}", "callbacks")
         rows.append({"without_us": without, "in_process_us": in_process,
                      "standalone_us": standalone, "in_process_ratio": in_process / without,
                      "standalone_ratio": standalone / without,
+                     "dds_reader_polled_ratio": polled / without,
+                     "dds_reader_callbacks_ratio": callbacks / without,
                      "client_messages": {"in_process": in_process_messages,
                                          "standalone": standalone_messages}})
     medians = {key: float(np.median([row[key] for row in rows])) for key in (
-        "without_us", "in_process_us", "standalone_us", "in_process_ratio", "standalone_ratio")}
+        "without_us", "in_process_us", "standalone_us", "in_process_ratio", "standalone_ratio",
+        "dds_reader_polled_ratio", "dds_reader_callbacks_ratio")}
     return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians}
 
 
