@@ -55,6 +55,7 @@ from experiment_runner.processes import GraphError
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
 from experiment_runner.recorder import type_name as ros_type_name
 from platform_sim import contract
+from platform_sim.stopping import closing, stop_on_signals
 
 PER_STEP_TOPICS = {contract.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
                    contract.STATE_TOPIC: "sensor_msgs/msg/JointState",
@@ -505,6 +506,7 @@ def main(argv: list[str] | None = None) -> int:
         print("foxglove-bridge: invalid arguments: --backlog must be positive, --port a port",
               file=sys.stderr)
         return 2
+    stop_on_signals()
     rclpy.init(args=argv)
     context = rclpy.get_default_context()
     bridge = None
@@ -527,9 +529,10 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if bridge is not None:
-            bridge.close()
-        rclpy.try_shutdown()
+        with closing():  # a second signal waits for the end of the closing
+            if bridge is not None:
+                bridge.close()
+            rclpy.try_shutdown()
     return 0
 
 

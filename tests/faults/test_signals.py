@@ -25,6 +25,7 @@ from sensor_msgs.msg import JointState
 
 from experiment_runner.bag.reader import bag_info, iter_messages
 from experiment_runner.bag.writer import BagWriter
+from experiment_runner.foxglove_bridge import free_port
 from experiment_runner.processes import ignore_sigint
 from experiment_runner.trajectories import TrajectorySpec, sample
 from platform_sim import contract, messages
@@ -73,8 +74,8 @@ def assert_bag_complete(bag: Path) -> None:
     assert counts[contract.STATE_TOPIC] > 0
 
 
-def stop_and_check(process, sequence: list[int]) -> None:
-    send(process.pid, sequence)
+def stop_and_check(process, sequence: list[int], gap_s: float = 0.005) -> None:
+    send(process.pid, sequence, gap_s)
     try:
         code = process.popen.wait(15)
     except subprocess.TimeoutExpired:
@@ -136,6 +137,18 @@ def test_player_stops_cleanly(ros_graph, tmp_path):
         ros_graph.wait_for(lambda: len(clocks) > 5, 30, "the replay's clock")
         stop_and_check(player, SEQUENCES[sequence])
         clocks.clear()
+
+
+@pytest.mark.parametrize("sequence, gap_s", [("sigint", 0.005), ("sigint twice", 0.005),
+                                             ("sigint twice", 0.25), ("sigterm", 0.005)])
+def test_foxglove_bridge_stops_cleanly(ros_graph, sequence, gap_s):
+    """0.25 s: the second signal comes while the bridge closes (it gives its clients half a
+    second to get what it holds)."""
+    bridge = ros_graph.start("foxglove_bridge", "experiment_runner", "foxglove_bridge",
+                             arguments=["--port", str(free_port())])
+    ros_graph.wait_for(lambda: "ws://" in bridge.log_path.read_text(errors="replace"), 30,
+                       "the bridge's server")
+    stop_and_check(bridge, SEQUENCES[sequence], gap_s)
 
 
 @pytest.mark.parametrize("sequence", ["sigint then sigterm"])
