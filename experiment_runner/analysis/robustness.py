@@ -146,12 +146,15 @@ def plot_sensitivity(tables: dict[str, list[dict]], path: Path) -> Path:
     parameters = list(uncertain_plant(paper.PaperSettings().period_s))
     fig, axes = figures._new_figure(len(SENSITIVITY), "Monte Carlo: metric against parameter",
                                     columns=len(parameters))
+    scales = {parameter: _axis_scale(tables, parameter) for parameter in parameters}
     for row_index, (name, label, factor, log) in enumerate(SENSITIVITY):
         for column_index, parameter in enumerate(parameters):
             ax = axes[row_index * len(parameters) + column_index]
+            exponent = scales[parameter]
             for controller, rows in tables.items():
-                ax.plot(column(rows, parameter), _values(rows, name, factor), ".",
-                        markersize=2, label=LABELS[controller])
+                ax.plot(column(rows, parameter) / 10.0 ** exponent,
+                        _values(rows, name, factor), ".", markersize=2,
+                        label=LABELS[controller])
             if log:
                 ax.set_yscale("log")
             ax.tick_params(labelsize="x-small")
@@ -159,9 +162,19 @@ def plot_sensitivity(tables: dict[str, list[dict]], path: Path) -> Path:
             if column_index == 0:
                 ax.set_ylabel(label, fontsize="x-small")
             if row_index == len(SENSITIVITY) - 1:
-                ax.set_xlabel(parameter.rsplit(".", 1)[1], fontsize="x-small")
+                unit = f" (x 1e{exponent})" if exponent else ""
+                ax.set_xlabel(parameter.rsplit(".", 1)[1] + unit, fontsize="x-small")
     axes[0].legend(fontsize="xx-small")
     return figures._save(fig, path)
+
+
+def _axis_scale(tables: dict[str, list[dict]], parameter: str) -> int:
+    """The power of ten a parameter's axis is drawn in: its largest value's, from 1e4 on (in
+    the label: matplotlib's own offset text would sit on it)."""
+    values = np.concatenate([column(rows, parameter) for rows in tables.values()])
+    largest = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 0.0
+    exponent = int(np.floor(np.log10(largest))) if largest > 0.0 else 0
+    return exponent if exponent >= 4 else 0
 
 
 MAP_PANELS = (("travel.settling_time_s", "settling time, 2 % band (s)", 1.0),
