@@ -11,13 +11,12 @@ A Foxglove WebSocket server (foxglove.websocket.v1, on the Foxglove SDK) with on
 topic: the topic's ros2msg schema, the same text our bags carry (experiment_runner.bag.schemas),
 and ``cdr`` encoding; every message is relayed as the CDR bytes that crossed DDS, with the log
 time a bag of this project gives it (the stamp it starts with: a step's simulated time), in
-batches sent at least every 20 ms (``SEND_BATCH``). The
-server keeps at most ``--backlog`` messages per client and drops the oldest when a client does
-not read, so a slow or stalled client never holds the loop up. The standalone bridge reads the
-per-step topics best effort, taking what its keep-last queues hold every 20 ms: a DDS writer
-never waits for a best effort reader, so the bridge cannot back-pressure the lockstep loop
-either; in the runner, the
-bridge takes the per-step bytes from the plant's tap (no DDS reader at all), as the recorder does.
+batches sent at least every 20 ms (``SEND_BATCH``). The server keeps at most ``--backlog``
+messages per client and drops the oldest when a client does not read, so a slow or stalled
+client never holds the loop up. The standalone bridge reads the per-step topics best effort,
+taking what its keep-last queues hold every 20 ms: a DDS writer never waits for a best effort
+reader, so the bridge cannot back-pressure the lockstep loop either; in the runner, the bridge
+takes the per-step bytes from the plant's tap (no DDS reader at all), as the recorder does.
 
 Live tuning: the protocol's parameters capability lists, gets and sets the ROS parameters of
 every node of the graph that serves them, named ``/<node>.<parameter>`` (``/pdf_controller.pk1v``),
@@ -69,9 +68,10 @@ SERVICES = {"/platform/servo_on": "std_srvs/srv/SetBool",
             "/platform/emergency_stop": "std_srvs/srv/Trigger",
             "/platform/reset_alarm": "std_srvs/srv/Trigger"}
 DEFAULT_BACKLOG = 256  # messages per client (a quarter of a second of steps)
-# Messages are handed to the server in batches, from a thread of their own: per message, the
-# server's threads and a client each wake once per batch instead of once per message (a third
-# of the CPU at 1 kHz, measured), and a live view cannot tell 20 ms.
+# Messages are handed to the server in batches, from a thread of their own: the server's threads
+# and a client each wake once per batch instead of once per message (measured with one client:
+# 19 instead of 54 us of the server's CPU per step, 76 instead of 184 of the client's), and a
+# live view cannot tell 20 ms.
 SEND_BATCH = 64  # messages (a quarter of the backlog)
 SEND_INTERVAL_S = 0.02  # the longest a message waits for its batch
 REQUEST_TIMEOUT_S = 5.0
@@ -142,8 +142,10 @@ class GraphGateway:
         self.node = rclpy.create_node("foxglove_bridge", context=context,
                                       start_parameter_services=False)
         # The per-step topics on a node no executor spins: taken in batches (``_take_per_step``).
-        self._per_step_node = rclpy.create_node("foxglove_bridge_per_step", context=context,
-                                                start_parameter_services=False)
+        # Only the standalone bridge has one; in the runner they come from the plant's tap.
+        self._per_step_node = (rclpy.create_node("foxglove_bridge_per_step", context=context,
+                                                 start_parameter_services=False)
+                               if PER_STEP_TOPICS.keys() & subscriptions.keys() else None)
         self._relay, self._per_step = relay, []
         for topic, type_name in subscriptions.items():
             if topic in PER_STEP_TOPICS:
@@ -179,7 +181,8 @@ class GraphGateway:
         self._executor.shutdown()
         self._thread.join(5)
         self.node.destroy_node()
-        self._per_step_node.destroy_node()
+        if self._per_step_node is not None:
+            self._per_step_node.destroy_node()
 
     def _take_per_step(self) -> None:
         """Relay what the per-step subscriptions hold, in log-time order (a step's /clock,
