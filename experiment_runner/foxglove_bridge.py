@@ -40,7 +40,7 @@ import rclpy
 from foxglove.websocket import Capability
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -54,6 +54,7 @@ from experiment_runner.processes import GraphError
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
 from experiment_runner.recorder import type_name as ros_type_name
 from platform_sim import contract
+from platform_sim.node_main import BackgroundSpin
 from platform_sim.stopping import closing, stop_on_signals
 
 PER_STEP_TOPICS = {contract.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
@@ -166,20 +167,19 @@ class GraphGateway:
         self._lock = threading.Lock()
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._spinner = BackgroundSpin(self._executor, self.node, "foxglove-ros-spin")
 
     def start(self) -> None:
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self._executor.spin()
-        except (ExternalShutdownException, ShutdownException):
-            pass
+        self._spinner.start()
 
     def close(self) -> None:
+        """The nodes destroyed once their spin has stopped; a callback that hangs leaves them
+        to the context's shutdown (destroying them under it could crash the process)."""
+        if not self._spinner.stop():
+            print("foxglove bridge: its ROS thread did not stop within 5 s; its nodes are left "
+                  "to the context's shutdown", file=sys.stderr, flush=True)
+            return
         self._executor.shutdown()
-        self._thread.join(5)
         self.node.destroy_node()
         if self._per_step_node is not None:
             self._per_step_node.destroy_node()

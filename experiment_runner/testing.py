@@ -21,7 +21,6 @@ import shlex
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -55,6 +54,7 @@ from experiment_runner.processes import (
     write_parameters_file,
 )
 from platform_sim import contract, messages
+from platform_sim.node_main import BackgroundSpin, close_nodes
 from servo_controller.reference import SampledTrajectory
 from servo_controller.registry import CONTROLLERS
 from servo_controller.trajectory_layout import trajectory_cdr
@@ -77,19 +77,13 @@ class GraphHarness:
         self.probe = rclpy.create_node("test_probe", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.probe)
-        self._spinner = threading.Thread(target=self._spin, daemon=True)
+        self._spinner = BackgroundSpin(self.executor, self.probe, "test-probe-spin")
         self._spinner.start()
         self.processes: list[NodeProcess] = []
         # SIGINT as a child inherits it: ignored, as in a script's background job; SIG_DFL
         # as from a terminal
         self.child_sigint = signal.SIG_IGN
         self._keep: list[Any] = []
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # the context was shut down under it: the test is over
-            pass
 
     # -- processes -------------------------------------------------------------------------
     def start(self, name: str, package: str, executable: str,
@@ -207,9 +201,13 @@ class GraphHarness:
             time.sleep(0.01)
 
     def close(self) -> None:
+        """Stop the processes, then the probe: its entities destroyed now, after its spin
+        thread has stopped (a callback that hangs leaves them, with the context shut down)."""
         stop_all(self.processes)
-        self.context.try_shutdown()
-        self._spinner.join(5)
+        if self._spinner.stop():
+            close_nodes(self.executor, self.probe, context=self.context)
+        else:
+            self.context.try_shutdown()
         self.lease.release()
 
 

@@ -1,4 +1,6 @@
 """The documented test harness drives real nodes; start order never matters in lockstep."""
+import threading
+
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -44,3 +46,19 @@ def test_start_order_does_not_matter(ros_graph, controller_first):
     # plant's own account is the evidence: it only finishes when every step was answered.
     ros_graph.wait_for(lambda: any(s.message == "finished 300 steps" for d in diagnostics
                                    for s in d.status), 60, "the plant to finish 300 steps")
+
+
+def test_close_destroys_the_probe_once_its_spin_has_stopped(tmp_path):
+    """Nothing of a closed harness is left to the garbage collector: destroyed later, under
+    another test's nodes, rclpy entities of a shut-down context can crash the process."""
+    from experiment_runner.testing import GraphHarness
+
+    harness = GraphHarness(tmp_path)
+    harness.subscribe(contract.STATE_TOPIC, JointState)
+    harness.publisher(contract.COMMAND_TOPIC, JointState)
+    spinning = [t for t in threading.enumerate() if t.name == "test-probe-spin"]
+    assert len(spinning) == 1
+    harness.close()
+    assert not spinning[0].is_alive()
+    assert not [*harness.probe.subscriptions, *harness.probe.publishers]
+    assert not harness.context.ok()
