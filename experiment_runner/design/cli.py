@@ -51,15 +51,19 @@ from experiment_runner.design.identify import (
     true_parameters,
 )
 from experiment_runner.design.reduction import (
+    CRITICAL_SEARCH_MAX_FACTOR,
     TABLE_HEADER,
     LoopAssessment,
     PdfReduction,
+    assess,
     closed_form_gains,
     critical_damping_factor,
+    first_stable_factor,
     lowering_table,
     reduce_smc_to_pdf,
     rigid_critical_factor,
     scaled_gains,
+    unlowered_pdf,
     with_period,
 )
 from experiment_runner.design.synthesis import synthesise_smc
@@ -186,14 +190,23 @@ def reduce_and_lower(smc_file: Path, plant: PlantConfig, output: Path,
     closed_form = closed_form_gains(smc)
     period = plant.loop.period_s
     delay = delay_periods * period
-    high = PdfParameters(pk1v=reduction.pk1v_mean, pk2v=reduction.pk2v_mean,
-                         velocity_loop_period_s=period, position_loop_period_s=period,
-                         feedback_source="scales", design_model=smc.design_model)
+    high = unlowered_pdf(smc, period)
     rigid = rigid_critical_factor(high, plant.platform)
     sampled = critical_damping_factor(high, plant, delay)
-    chosen_factor = factor if factor is not None else sampled
+    if factor is None:
+        chosen_factor, choice = _default_factor(high, plant, sampled, delay)
+    else:
+        chosen_factor, choice = factor, "given"
     table = lowering_table(high, plant, sorted({*factors, rigid, sampled, chosen_factor}), delay)
     chosen = next(row for row in table if row.factor == chosen_factor)
+    if not chosen.stable:  # a given factor: refused, nothing written
+        stable = first_stable_factor(high, plant, sampled, delay)
+        raise ValueError(
+            f"--factor {factor:g} makes the lowered loop unstable on this plant:"
+            f" {chosen.growth()}; " + (f"the smallest stable factor above critical damping"
+                                       f" ({sampled:.4g}) is {stable:.4g}" if stable else
+                                       f"no factor from {sampled:.4g} to"
+                                       f" {CRITICAL_SEARCH_MAX_FACTOR:g} is stable"))
     lines = [reduction.report(),
              "  closed form (m K1 lambda1/phi1 and m lambda1 - b + m K1/phi1, split d2:d1):"
              f" PK1V {_pair(closed_form[0])}, PK2V {_pair(closed_form[1])}",
@@ -208,9 +221,9 @@ def reduce_and_lower(smc_file: Path, plant: PlantConfig, output: Path,
              f"  critical damping of the travel pair: rigid continuous loop at factor"
              f" {rigid:.4g} (zeta^2 of the high gains), sampled realistic loop at"
              f" {sampled:.4g}; the paper's factor {PAPER_FACTOR:.4g}",
-             f"  chosen factor {chosen.factor:.4g}: PK1V = {chosen.pk1v:.6g},"
+             f"  chosen factor {chosen.factor:.4g} ({choice}): PK1V = {chosen.pk1v:.6g},"
              f" PK2V = {chosen.pk2v:.6g} (paper {PAPER_LOWERED_PK1V:g} / {PAPER_LOWERED_PK2V:g});"
-             f" {'stable' if chosen.stable else 'UNSTABLE'}"]
+             " stable"]
     report = "\n".join(lines)
     print(report)
     pdf = scaled_gains(high, chosen.factor)
@@ -220,6 +233,31 @@ def reduce_and_lower(smc_file: Path, plant: PlantConfig, output: Path,
         figures_dir.mkdir(parents=True, exist_ok=True)
         figures.lowering_figure(figures_dir / "gain_lowering.png", table, chosen.factor)
     return ReductionResult(reduction, closed_form, table, rigid, sampled, chosen, pdf)
+
+
+def _default_factor(high: PdfParameters, plant: PlantConfig, critical: float,
+                    delay_s: float) -> tuple[float, str]:
+    """The sampled loop's critical-damping factor; ValueError if the loop is unstable there,
+    naming what grows and the smallest factor (if any) above it at which it is stable: gains
+    that much lower are a choice for the engineer (``--factor``), not a default."""
+    at_critical = assess(high, plant, critical, delay_s)
+    if at_critical.stable:
+        return critical, "critical damping of the travel pair"
+    stable = first_stable_factor(high, plant, critical, delay_s)
+    if stable is None:
+        tail = (f"no factor up to {CRITICAL_SEARCH_MAX_FACTOR:g} is stable: lower gains do not"
+                " damp it")
+        if plant.fidelity == "analytical":
+            tail += (" (the analytical model's yaw mode has no damping; reduce-to-pdf without"
+                     " --plant lowers the gains on the high-fidelity plant)")
+    else:
+        soft = assess(high, plant, stable, delay_s)
+        gm = 20.0 * np.log10(soft.gain_margin) if 0.0 < soft.gain_margin < np.inf else np.inf
+        tail = (f"the smallest stable factor above it is {stable:.4g} (travel pair damping"
+                f" {soft.travel_damping:.3f}, gain margin {gm:.1f} dB); --factor writes such"
+                " gains")
+    raise ValueError(f"the loop is unstable at the critical-damping factor {critical:.4g}:"
+                     f" {at_critical.growth()}; {tail}")
 
 
 def _pair(values) -> str:
@@ -241,6 +279,17 @@ def run(experiment: Experiment, output: Path, in_process: bool) -> RunRecord:
     result = run_experiment(experiment, output / "bags" / experiment.name,
                             output / "logs" / experiment.name, RunOptions(show_progress=True))
     return load_run(result.bag)
+
+
+class ChainStopped(Exception):
+    """The chain stopped at ``step``; the files of the steps before it are kept in ``output``
+    and their results carried here."""
+
+    def __init__(self, step: str, reason: str, output: Path,
+                 identification: IdentificationResult, smc: SmcParameters) -> None:
+        super().__init__(f"stopped at {step}: {reason} (what the steps before it made is in"
+                         f" {output})")
+        self.identification, self.smc = identification, smc
 
 
 @dataclasses.dataclass(frozen=True)
@@ -279,14 +328,32 @@ def design_chain(output: Path, plant: PlantConfig, pdf_period_s: float,
                      output / "smc.yaml")
     print("\n== reduction to PDF and gain lowering")
     target = with_period(plant, pdf_period_s)
-    reduction = reduce_and_lower(output / "smc.yaml", target, output / "pdf.yaml",
-                                 figures_dir=output / "figures")
+    try:
+        reduction = reduce_and_lower(output / "smc.yaml", target, output / "pdf.yaml",
+                                     figures_dir=output / "figures")
+    except ValueError as exc:
+        stopped = ChainStopped("the reduction to PDF", str(exc), output, identification, smc)
+        (output / "summary.json").write_text(json.dumps(
+            {"stopped": str(stopped), **identification_summary(identification)}, indent=2))
+        raise stopped from None
     result = ChainResult(identification, smc, reduction)
     summary = chain_summary(result, plant)
     (output / "summary.json").write_text(json.dumps(summary, indent=2))
     print("\n== summary\n" + "\n".join(f"  {key}: {value}" for key, value in
                                         summary["headline"].items()))
     return result
+
+
+def identification_summary(identification: IdentificationResult) -> dict:
+    """The identified values against the simulated plant's, and the resonances."""
+    truth = identification.truth
+    return {
+        "identification": {name: {"value": e.value, "sigma": e.sigma, "true": truth[name]}
+                           for name, e in identification.identification.estimates.items()},
+        "resonances_hz": {c: r.tolist() for c, r in identification.resonances_hz.items()},
+        "model_resonances_hz": {c: r.tolist() for c, r in
+                                identification.model_resonances_hz.items()},
+    }
 
 
 def chain_summary(result: ChainResult, plant: PlantConfig) -> dict:
@@ -311,11 +378,7 @@ def chain_summary(result: ChainResult, plant: PlantConfig) -> dict:
     }
     return {
         "headline": headline,
-        "identification": {name: {"value": e.value, "sigma": e.sigma, "true": truth[name]}
-                           for name, e in estimates.items()},
-        "resonances_hz": {c: r.tolist() for c, r in result.identification.resonances_hz.items()},
-        "model_resonances_hz": {c: r.tolist() for c, r in
-                                result.identification.model_resonances_hz.items()},
+        **identification_summary(result.identification),
         "reduction": {"pk1v": reduction.reduction.pk1v.tolist(),
                       "pk2v": reduction.reduction.pk2v.tolist(),
                       "pk1v_closed_form_true": true_gains[0].tolist(),
@@ -353,6 +416,9 @@ def _command(parse: Callable[[list[str]], argparse.Namespace],
         return 1
     except AlarmStop as exc:
         print(f"the drives stopped in the in-process run: {exc}", file=sys.stderr)
+        return 1
+    except ChainStopped as exc:
+        print(f"{exc}", file=sys.stderr)
         return 1
     except (ValueError, OSError, KeyError) as exc:
         print(f"invalid input: {exc}", file=sys.stderr)

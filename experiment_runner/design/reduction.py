@@ -86,6 +86,15 @@ class PdfReduction:
         return "\n".join(lines)
 
 
+def unlowered_pdf(smc_params: SmcParameters, period_s: float) -> PdfParameters:
+    """The PDF of the SMC's mean reduced gains at ``period_s``, on the scales' difference:
+    what the gain-lowering study divides."""
+    reduction = reduce_smc_to_pdf(smc_params)
+    return PdfParameters(pk1v=reduction.pk1v_mean, pk2v=reduction.pk2v_mean,
+                         velocity_loop_period_s=period_s, position_loop_period_s=period_s,
+                         feedback_source="scales", design_model=smc_params.design_model)
+
+
 def reduce_smc_to_pdf(smc_params: SmcParameters) -> PdfReduction:
     """Per-motor PK1V / PK2V of the SMC ``smc_params`` on its own design model."""
     model = smc_params.design_model
@@ -396,6 +405,14 @@ class LoopAssessment:
     def stable(self) -> bool:
         return self.spectral_radius < 1.0
 
+    def growth(self) -> str:
+        """What grows in an unstable loop, in a servo engineer's terms."""
+        if self.weakest_damping < 0.0:
+            return (f"a {self.weakest_frequency_hz:.0f} Hz mode grows (damping ratio"
+                    f" {self.weakest_damping:+.4f})")
+        return ("a real pole lies outside the unit circle (spectral radius"
+                f" {self.spectral_radius:.5f})")
+
     def row(self) -> str:
         gm = 20.0 * np.log10(self.gain_margin) if 0.0 < self.gain_margin < np.inf else np.nan
         return (f"{self.factor:7.3f} {self.pk1v:9.1f} {self.pk2v:9.2f} {self.spectral_radius:8.5f}"
@@ -461,6 +478,23 @@ def critical_damping_factor(pdf: PdfParameters, plant: PlantConfig,
 
 CRITICAL_SEARCH_MAX_FACTOR = 1000.0
 CRITICAL_SEARCH_POINTS = 61
+
+
+def first_stable_factor(pdf: PdfParameters, plant: PlantConfig, start: float,
+                        delay_s: float | None = None) -> float | None:
+    """The smallest factor from ``start`` up, on a log grid as fine as the critical search's,
+    at which the lowered loop is stable; None if there is none up to
+    CRITICAL_SEARCH_MAX_FACTOR (a mode that lower gains do not damp, e.g. an undamped one
+    that the loop's delay turns unstable at any gain)."""
+    if start >= CRITICAL_SEARCH_MAX_FACTOR:
+        return None
+    points = max(2, int(np.ceil((CRITICAL_SEARCH_POINTS - 1)
+                                * np.log(CRITICAL_SEARCH_MAX_FACTOR / start)
+                                / np.log(CRITICAL_SEARCH_MAX_FACTOR))) + 1)
+    for f in np.geomspace(start, CRITICAL_SEARCH_MAX_FACTOR, points):
+        if sampled_loop(scaled_gains(pdf, float(f)), plant, delay_s=delay_s).spectral_radius < 1.0:
+            return float(f)
+    return None
 
 
 def rigid_damping(pdf: PdfParameters, platform: PlatformParameters) -> float:

@@ -15,10 +15,12 @@ import yaml
 from scipy import optimize
 
 from experiment_runner.design.cli import (
+    ChainStopped,
     chain_main,
     design_chain,
     frequency_response_main,
     identify_run,
+    reduce_main,
 )
 from experiment_runner.design.excitation import (
     DEFAULT_EXCITATION,
@@ -30,13 +32,22 @@ from experiment_runner.design.excitation import (
     stabilising_hold,
     stabilising_loop,
 )
+from experiment_runner.design.files import read_experiment_file, write_experiment_file
 from experiment_runner.design.identify import run_data
-from experiment_runner.design.reduction import with_period
+from experiment_runner.design.reduction import (
+    CRITICAL_SEARCH_MAX_FACTOR,
+    CRITICAL_SEARCH_POINTS,
+    assess,
+    critical_damping_factor,
+    unlowered_pdf,
+    with_period,
+)
 from experiment_runner.experiment import Experiment
 from experiment_runner.inprocess import run_in_process
 from experiment_runner.trajectories import TrajectorySpec
 from platform_sim.config import PlantConfig
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
+from servo_controller.laws.smc import SmcParameters
 
 OURS = PlatformParameters()
 SEED = 20261217
@@ -114,8 +125,14 @@ def test_the_drawn_plants_are_far_from_ours():
 @pytest.mark.parametrize("name", [name for name in PLANTS if name != THROUGH_THE_GRAPH])
 def test_the_chain_identifies_mass_and_yaw_stiffness_within_2_percent(name, tmp_path):
     plant = DRAWN[name]
-    chain = design_chain(tmp_path, plant, plant.loop.period_s, in_process=True)
-    estimates, truth = chain.identification.identification.estimates, chain.identification.truth
+    try:
+        identification = design_chain(tmp_path, plant, plant.loop.period_s,
+                                      in_process=True).identification
+    except ChainStopped as stopped:  # the PDF cannot hold an undamped yaw mode (below)
+        assert plant.fidelity == "analytical" and "reduction to PDF" in str(stopped)
+        assert not (tmp_path / "pdf.yaml").exists()
+        identification = stopped.identification
+    estimates, truth = identification.identification.estimates, identification.truth
     for parameter in ("mass_kg", "k_e"):
         assert estimates[parameter].value == pytest.approx(truth[parameter], rel=0.02), parameter
 
@@ -154,10 +171,16 @@ def test_the_chain_command_through_the_graph_lowers_the_hold_and_identifies(tmp_
     done = subprocess.run([str(Path(sys.executable).parent / "servo-design-chain"),
                            "--plant", str(plant_file), "--output", str(output)],
                           capture_output=True, text=True, timeout=600, env=env)
-    assert done.returncode == 0, done.stderr[-2000:]
+    # Its yaw mode is 50 times less damped than ours: the loop at critical damping grows,
+    # so the chain stops at the reduction, saying why, with what it identified kept.
+    assert done.returncode == 1, done.stderr[-2000:]
+    assert "stopped at the reduction to PDF: the loop is unstable" in done.stderr
     assert "lowered by" in done.stdout
-    assert (output / "bags" / "identification").is_dir()
-    estimates = json.loads((output / "summary.json").read_text())["identification"]
+    assert (output / "bags" / "identification").is_dir() and (output / "smc.yaml").is_file()
+    assert not (output / "pdf.yaml").exists()
+    summary = json.loads((output / "summary.json").read_text())
+    assert "the smallest stable factor above it is" in summary["stopped"]
+    estimates = summary["identification"]
     for parameter in ("mass_kg", "k_e"):
         assert estimates[parameter]["value"] == pytest.approx(estimates[parameter]["true"],
                                                               rel=0.02), parameter
@@ -225,3 +248,53 @@ def test_a_plant_fault_in_an_in_process_run_exits_with_1(tmp_path, capsys):
                                     "--duration", "1", "--output", str(tmp_path)]) == 1
     reason = capsys.readouterr().err
     assert "plant faulted" in reason and "beyond the limit" in reason
+
+
+def smc_file(path: Path, plant: PlantConfig) -> Path:
+    """The SMC designed on ``plant``'s true parameters, as design-smc writes it."""
+    write_experiment_file(path, "smc_design", "smc", SmcParameters(design_model=plant.platform),
+                          "the SMC on the true parameters", changed_only=False)
+    return path
+
+
+def test_reduce_to_pdf_refuses_gains_that_no_lowering_makes_stable(tmp_path, capsys):
+    """The analytical model's yaw mode has no damping at all. A period of computation delay
+    turns the PDF's velocity feedback into negative damping there, at any gain; the same
+    gains without the delay hold it, which is the claim's check."""
+    plant = DRAWN["light_soft_analytical"]
+    smc = smc_file(tmp_path / "smc.yaml", plant)
+    output = tmp_path / "pdf.yaml"
+    assert reduce_main([str(smc), "--plant", str(experiment_file(tmp_path / "plant.yaml", plant)),
+                        "--output", str(output)]) == 2
+    reason = capsys.readouterr().err
+    assert "the loop is unstable at the critical-damping factor" in reason
+    assert "Hz mode grows" in reason and "no factor up to 1000 is stable" in reason
+    assert not output.exists()
+    high = unlowered_pdf(read_experiment_file(smc).controller_config(),
+                         plant.loop.period_s)
+    critical = critical_damping_factor(high, plant, plant.loop.period_s)
+    assert not assess(high, plant, critical, plant.loop.period_s).stable
+    assert assess(high, plant, critical, 0.0).stable  # the delay is the cause
+
+
+def test_reduce_to_pdf_refuses_an_unstable_factor_and_names_a_stable_one(tmp_path, capsys):
+    plant = DRAWN[THROUGH_THE_GRAPH]
+    smc = smc_file(tmp_path / "smc.yaml", plant)
+    plant_file = experiment_file(tmp_path / "plant.yaml", plant)
+    output = tmp_path / "pdf.yaml"
+    assert reduce_main([str(smc), "--plant", str(plant_file), "--factor", "9",
+                        "--output", str(output)]) == 2
+    reason = capsys.readouterr().err
+    assert "--factor 9 makes the lowered loop unstable on this plant" in reason
+    assert not output.exists()
+    named = float(reason.split("the smallest stable factor above critical damping (")[1]
+                  .split(") is ")[1].split()[0])
+    high = unlowered_pdf(read_experiment_file(smc).controller_config(),
+                         plant.loop.period_s)
+    assert assess(high, plant, named, plant.loop.period_s).stable
+    step = (CRITICAL_SEARCH_MAX_FACTOR ** (1.0 / (CRITICAL_SEARCH_POINTS - 1)))
+    assert not assess(high, plant, named / step, plant.loop.period_s).stable
+    assert reduce_main([str(smc), "--plant", str(plant_file), "--factor", f"{named!r}",
+                        "--output", str(output)]) == 0  # the named one is accepted
+    assert read_experiment_file(output).controller_config().pk1v == pytest.approx(
+        high.pk1v / named)
