@@ -44,7 +44,9 @@ def assert_bag_complete_up_to_the_fault(out, name="fault"):
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_killed_controller_ends_the_run(tmp_path, sig):
-    runner = start_runner(tmp_path, *LONG_RUN)
+    # The watchdog well beyond the exit's detection: a SIGTERM'd controller closes cleanly,
+    # which on a loaded host took longer than a 1 s watchdog, whose alarm then ended the run.
+    runner = start_runner(tmp_path, *LONG_RUN, "plant.loop.command_timeout_s=10.0")
     wait_until(lambda: recorded_steps(tmp_path) >= 1000, 60, "1000 recorded steps", runner)
     os.kill(node_pid(tmp_path, "controller.yaml"), sig)
     killed = time.monotonic()
