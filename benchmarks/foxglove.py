@@ -17,6 +17,7 @@ as part of benchmarks.run.
 import argparse
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -124,15 +125,33 @@ def relay_us_per_step(steps: int = 20_000) -> dict:
     return {"no_client_us": alone, "one_client_us": connected}
 
 
+def cpu_s() -> float:
+    """CPU seconds of this process (every thread: the hosted plant, the in-process bridge)
+    and of its children that have ended (controller, bridge process, client, reader)."""
+    own, children = (resource.getrusage(who) for who in (resource.RUSAGE_SELF,
+                                                          resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def bench(e: Experiment, work: Path, rounds: int) -> dict:
-    """The runner's cost per step without a bridge and with a client on either bridge."""
+    """The runner's cost per step without a bridge and with a client on either bridge: the
+    wall time of a step, and the CPU time all the run's processes spent per step (start-up
+    included), which a loaded host's scheduling does not blur as it blurs the wall time."""
     rows = []
+
+    def measured(run, *args) -> tuple[float, float]:
+        before = cpu_s()
+        result = run(*args)
+        return result, (cpu_s() - before) / e.steps * 1e6
+
     for r in range(rounds):
         print(f"foxglove round {r + 1}/{rounds}: without, in-process, standalone bridge, DDS"
               " readers ...", flush=True)
-        without = _run_us(e, work / f"fox_none{r}")
-        in_process, in_process_messages = in_process_bridge_us(e, work / f"fox_in{r}")
-        standalone, standalone_messages = standalone_bridge_us(e, work / f"fox_alone{r}")
+        without, without_cpu = measured(_run_us, e, work / f"fox_none{r}")
+        (in_process, in_process_messages), in_process_cpu = measured(
+            in_process_bridge_us, e, work / f"fox_in{r}")
+        (standalone, standalone_messages), standalone_cpu = measured(
+            standalone_bridge_us, e, work / f"fox_alone{r}")
         polled = dds_reader_us(e, work / f"fox_polled{r}", "polled")
         callbacks = dds_reader_us(e, work / f"fox_callbacks{r}", "callbacks")
         rows.append({"without_us": without, "in_process_us": in_process,
@@ -140,11 +159,17 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
                      "standalone_ratio": standalone / without,
                      "dds_reader_polled_ratio": polled / without,
                      "dds_reader_callbacks_ratio": callbacks / without,
+                     "without_cpu_us": without_cpu, "in_process_cpu_us": in_process_cpu,
+                     "standalone_cpu_us": standalone_cpu,
+                     "in_process_cpu_ratio": in_process_cpu / without_cpu,
+                     "standalone_cpu_ratio": standalone_cpu / without_cpu,
                      "client_messages": {"in_process": in_process_messages,
                                          "standalone": standalone_messages}})
     medians = {key: float(np.median([row[key] for row in rows])) for key in (
         "without_us", "in_process_us", "standalone_us", "in_process_ratio", "standalone_ratio",
-        "dds_reader_polled_ratio", "dds_reader_callbacks_ratio")}
+        "dds_reader_polled_ratio", "dds_reader_callbacks_ratio", "without_cpu_us",
+        "in_process_cpu_us", "standalone_cpu_us", "in_process_cpu_ratio",
+        "standalone_cpu_ratio")}
     return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians}
 
 
