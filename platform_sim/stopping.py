@@ -4,7 +4,8 @@ plain scripts use it too).
 A process started in the background by a script (``cmd &`` in a non-interactive shell,
 ``nohup``, many CI runners) inherits SIGINT ignored, and Python then installs no
 KeyboardInterrupt handler: Ctrl-C and ``kill -INT`` would do nothing. So each executable calls
-``stop_on_signals()`` at start, as rclpy installs its own handler whatever it inherits.
+``stop_on_signals()`` at start, as rclpy installs its own handler whatever it inherits, and
+before it imports its modules (platform_sim.executables).
 
 The first SIGINT or SIGTERM raises KeyboardInterrupt: the executable closes what it has open
 (a bag, its nodes) and exits. Later ones are ignored, so that a second signal (``ros2 launch``

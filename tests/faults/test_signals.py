@@ -95,6 +95,25 @@ def test_a_running_plant_stops_cleanly(ros_graph, inherited, sequence):
     stop_and_check(plant, SEQUENCES[sequence])
 
 
+@pytest.mark.parametrize("package, executable", [("platform_sim", "plant"),
+                                                 ("servo_controller", "pdf"),
+                                                 ("experiment_runner", "runner")])
+def test_a_signal_while_the_executable_starts_stops_it_quietly(ros_graph, inherited, package,
+                                                                executable):
+    """Importing a node's modules takes seconds. A SIGINT then was lost by a background job
+    (it ran on until a second signal) or printed a KeyboardInterrupt traceback. The signal is
+    sent here as soon as rclpy's library is loaded: the module's imports have begun, and take
+    a second or more from there."""
+    ros_graph.child_sigint = inherited
+    process = ros_graph.start(executable, package, executable)
+    maps, deadline = Path(f"/proc/{process.pid}/maps"), time.monotonic() + 30
+    while "librcl.so" not in maps.read_text():
+        assert process.popen.poll() is None and time.monotonic() < deadline, \
+            process.log_path.read_text(errors="replace")
+        time.sleep(0.001)
+    stop_and_check(process, SEQUENCES["sigint"])
+
+
 def act_as_plant(ros_graph, period_s: float = 0.002) -> None:
     """States of a platform at rest, one per ``period_s`` of wall time, stamped 1 ms apart
     (the controllers' following-error alarm is off: the platform does not follow)."""
