@@ -1,6 +1,7 @@
 """``make bench``: the cost of each layer, against the bare rclpy limit measured in the same run.
 
-(a) a bare rclpy ping-pong of the graph's per-step messages (the limit of a lockstep step);
+(a) a bare rclpy ping-pong of the graph's per-step messages (the limit of a lockstep step), and
+the same with a pong that bypasses rclpy's executor for its state (benchmarks.pingpong);
 (b) the lockstep graph's cost per step, high-fidelity plant and PDF at 1 ms, without and with
 recording; (c) the same experiment in-process, and one per-step message decoded in our layout
 and in a user's; (d) the recorder alone (the plant's tap into the ledger and the bag writer);
@@ -44,10 +45,11 @@ def experiment(seconds: float) -> Experiment:
                        "duration_s": seconds}})
 
 
-def pingpong_us(steps: int) -> float:
+def pingpong_us(steps: int, pong_mode: str = "pong") -> float:
+    """(a); with ``pong_mode="pong-lean"``, the counter-experiment for rclpy's executor cost."""
     with DomainLease() as lease:
         env = graph_environment(lease.domain_id)
-        pong = subprocess.Popen([sys.executable, "-m", "benchmarks.pingpong", "pong"], env=env,
+        pong = subprocess.Popen([sys.executable, "-m", "benchmarks.pingpong", pong_mode], env=env,
                                 start_new_session=True)
         try:
             done = subprocess.run([sys.executable, "-m", "benchmarks.pingpong", "ping",
@@ -200,15 +202,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"round {r + 1}/{args.rounds}: (a) bare ping-pong, (b) graph without and "
                   "with recording ...", flush=True)
             a = pingpong_us(e.steps)
+            lean = pingpong_us(e.steps, "pong-lean")
             graph = graph_without_recording_us(e, work / f"norec{r}")
             recorded = run_experiment(e, work / f"bag{r}", options=RunOptions(
                 show_progress=False)).step_cost_s * 1e6
-            rounds.append({"a_pingpong_us": a, "b_graph_us": graph,
+            rounds.append({"a_pingpong_us": a, "a_pingpong_lean_pong_ratio": lean / a,
+                           "b_graph_us": graph,
                            "b_graph_recording_us": recorded,
                            "graph_ratio": graph / a, "graph_recording_ratio": recorded / a})
         for key in ("a_pingpong_us", "b_graph_us", "b_graph_recording_us"):
             out[key] = _median([r[key] for r in rounds])
-        out["ratios_to_a"] = {"graph": _median([r["graph_ratio"] for r in rounds]),
+        out["ratios_to_a"] = {"lean_pong": _median([r["a_pingpong_lean_pong_ratio"]
+                                                    for r in rounds]),
+                              "graph": _median([r["graph_ratio"] for r in rounds]),
                               "graph_recording": _median([r["graph_recording_ratio"]
                                                           for r in rounds])}
         long = experiment(args.memory_seconds)
