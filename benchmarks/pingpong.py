@@ -6,24 +6,23 @@ subscribes to /clock as a use_sim_time node does). Same QoS and executor as the 
 no law, no conversion. ``python -m benchmarks.pingpong ping|pong|pong-lean STEPS``; ping prints
 the mean round trip in microseconds over all steps after the first 100.
 
-``pong-lean`` is a counter-experiment for the cost of rclpy's executor: the same node, but its
-state subscription is in a callback group no executor runs, waited on alone with rclpy's
-low-level wait set (what the executor itself uses; rclpy 7.1 has no public one), and the
-node's other entities get a zero-timeout executor pass every 10 ms.
+``pong-lean`` is the same node served as the controllers are (``node_main.spin_per_step``): its
+state subscription waited on alone, the node's other entities every 10 ms; ``pong`` is what
+rclpy's executor alone gives.
 """
 import sys
 import time
 
 import rclpy
-from rclpy.callback_groups import CallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor, TimeoutException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from platform_sim import contract
+from platform_sim.loop_entities import ServedOutsideExecutors
+from platform_sim.node_main import spin_per_step
 
 QOS = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -74,19 +73,6 @@ def ping(steps: int) -> None:
     rclpy.shutdown()
 
 
-class _NotRunByExecutors(CallbackGroup):
-    """Entities that executors leave out of their wait sets: served by a loop of their own."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
-
-
 def pong(lean: bool = False) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_pong")
@@ -101,40 +87,17 @@ def pong(lean: bool = False) -> None:
         command_pub.publish(answer)
 
     state_sub = node.create_subscription(JointState, contract.STATE_TOPIC, on_state, QOS,
-                                         callback_group=_NotRunByExecutors() if lean else None)
+                                         callback_group=ServedOutsideExecutors() if lean else None)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         if lean:
-            _spin_lean(executor, node.context, state_sub)
+            spin_per_step(executor, state_sub)
         else:
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     rclpy.try_shutdown()
-
-
-def _spin_lean(executor: SingleThreadedExecutor, context, subscription,
-               housekeeping_s: float = 0.01) -> None:
-    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
-    next_housekeeping = time.monotonic()
-    while context.ok():
-        with subscription.handle:
-            wait_set.clear_entities()
-            wait_set.add_subscription(subscription.handle)
-            wait_set.wait(round(housekeeping_s * 1e9))
-            if subscription.handle.pointer in wait_set.get_ready_entities("subscription"):
-                while (taken := subscription.handle.take_message(subscription.msg_type,
-                                                                  False)) is not None:
-                    subscription.callback(taken[0])
-        if time.monotonic() >= next_housekeeping:
-            try:
-                while True:  # everything the rest of the node has ready, then back
-                    handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0)
-                    handler()
-            except TimeoutException:
-                pass
-            next_housekeeping = time.monotonic() + housekeeping_s
 
 
 if __name__ == "__main__":

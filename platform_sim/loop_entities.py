@@ -5,7 +5,10 @@ handlers: rclpy's executor walks every handler of a node (a Python waitable) eac
 waits, once or twice per step, and the default ones of a publisher and a subscription cost
 the loop more than the step's own arithmetic. A QoS mismatch is still reported by the default
 handlers of the other side (``ros2 topic echo``, a user's node) and by ``ros2 topic info -v``.
+A node's per-step subscription is in ``ServedOutsideExecutors``: ``node_main.spin_per_step``
+waits on it alone.
 """
+from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -15,3 +18,17 @@ PER_STEP_QOS = QoSProfile(depth=contract.PER_STEP_HISTORY_DEPTH,
                           reliability=ReliabilityPolicy.RELIABLE)
 NO_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 NO_SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
+class ServedOutsideExecutors(CallbackGroup):
+    """The callback group of a per-step subscription that ``node_main.spin_per_step`` serves:
+    executors leave its entities out of their wait sets."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass

@@ -11,6 +11,7 @@ parameter and exit code 2.
 """
 import sys
 import threading
+import time
 from collections.abc import Callable
 
 import rclpy
@@ -21,7 +22,9 @@ from rclpy.executors import (
     ExternalShutdownException,
     ShutdownException,
     SingleThreadedExecutor,
+    TimeoutException,
 )
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from platform_sim.stopping import closing, stop_on_signals
@@ -35,7 +38,11 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
         executor = SingleThreadedExecutor()
         node = factory()
         executor.add_node(node)
-        executor.spin()
+        per_step = getattr(node, "per_step_subscription", None)
+        if per_step is None:
+            executor.spin()
+        else:
+            spin_per_step(executor, per_step)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
@@ -47,6 +54,52 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
     finally:
         close_nodes(executor, node)
     return 0
+
+
+HOUSEKEEPING_S = 0.01
+
+
+def spin_per_step(executor: Executor, subscription, housekeeping_s: float = HOUSEKEEPING_S
+                  ) -> None:
+    """Serve ``subscription`` (in loop_entities.ServedOutsideExecutors) from a wait on it
+    alone, and the
+    executor's nodes' other entities (parameters, services, timers, /clock) at least every
+    ``housekeeping_s``, all in this thread, until the context shuts down.
+
+    rclpy's executor rebuilds its wait set over every entity of its nodes in Python at each
+    wake-up; for a node answering one message a step that was most of its CPU (a ping-pong's
+    pong: 1070 us a step against 465-525 this way, 0.63-0.78 of the round trip). The wait set
+    is rclpy's own low-level one (its executors use it; rclpy 7.1 has no public one).
+    """
+    context = executor.context
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+    timeout_ns = round(housekeeping_s * 1e9)
+    next_housekeeping = time.monotonic()
+    while context.ok():
+        with subscription.handle:
+            wait_set.clear_entities()
+            wait_set.add_subscription(subscription.handle)
+            wait_set.wait(timeout_ns)
+            if subscription.handle.pointer in wait_set.get_ready_entities("subscription"):
+                while (taken := subscription.handle.take_message(
+                        subscription.msg_type, subscription.raw)) is not None:
+                    subscription.callback(taken[0])
+        if time.monotonic() >= next_housekeeping:
+            _serve_ready(executor)
+            next_housekeeping = time.monotonic() + housekeeping_s
+    raise ExternalShutdownException()
+
+
+def _serve_ready(executor: Executor) -> None:
+    """Every callback the executor has ready now, as ``spin_once`` runs them, then return."""
+    while True:
+        try:
+            handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0)
+        except TimeoutException:
+            return
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
 
 
 def close_nodes(executor: Executor | None, *nodes: Node | None,

@@ -24,7 +24,12 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from platform_sim import contract, messages
-from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS, PER_STEP_QOS
+from platform_sim.loop_entities import (
+    NO_PUBLISHER_EVENTS,
+    NO_SUBSCRIPTION_EVENTS,
+    PER_STEP_QOS,
+    ServedOutsideExecutors,
+)
 from platform_sim.ros_parameters import ParameterSet
 from servo_controller.laws.alarms import ServoAlarms
 from servo_controller.messages import trajectory_from_cdr
@@ -75,8 +80,10 @@ class ControllerNode(Node):
                                                  PER_STEP_QOS, event_callbacks=NO_PUBLISHER_EVENTS)
         self.diag_pub = self.create_publisher(messages.DiagnosticArray,
                                               contract.DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state, PER_STEP_QOS,
-                                 raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
+        # Served by spin_node outside the executor (spin_per_step): the loop's one wake-up a step.
+        self.per_step_subscription = self.create_subscription(
+            JointState, contract.STATE_TOPIC, self._on_state, PER_STEP_QOS, raw=True,
+            event_callbacks=NO_SUBSCRIPTION_EVENTS, callback_group=ServedOutsideExecutors())
         self.create_subscription(JointTrajectory, contract.TRAJECTORY_TOPIC,
                                  self._on_trajectory, latched, raw=True)
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS_TOPIC,
