@@ -6,7 +6,8 @@ closing short (platform_sim.stopping). The executor is shut down before the node
 and the context shut down: left to the garbage collector, it would destroy its guard conditions
 after the context, and print ``Exception ignored in: Executor.__del__ ... InvalidHandle``. A
 callback racing the shutdown may raise RCLError('context is not valid'), which is part of
-shutting down, not a failure. A configuration error ends the process with one line naming the
+shutting down, not a failure; so is pybind11's RuntimeError out of a message conversion that a
+stop signal interrupted. A configuration error ends the process with one line naming the
 parameter and exit code 2.
 """
 import sys
@@ -27,7 +28,7 @@ from rclpy.executors import (
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from platform_sim.stopping import closing, stop_on_signals
+from platform_sim.stopping import closing, stop_on_signals, stop_requested
 
 
 def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
@@ -51,6 +52,12 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
     except (ValueError, ParameterException) as exc:
         print(f"{name}: invalid configuration: {exc}", file=sys.stderr, flush=True)
         return 2
+    except RuntimeError:
+        # A stop signal's KeyboardInterrupt raised while rclpy converts a taken message
+        # (Python code called from C++) comes out as pybind11's RuntimeError("Unable to
+        # convert call argument ..."): that is the stop, not a failure.
+        if not stop_requested():
+            raise
     finally:
         close_nodes(executor, node)
     return 0
