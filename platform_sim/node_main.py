@@ -64,14 +64,16 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
 
 
 HOUSEKEEPING_S = 0.01
+IDLE_HOUSEKEEPING_S = 0.1  # after IDLE_AFTER_S without a message: an idle node costs ~1 %
+IDLE_AFTER_S = 1.0
 
 
 def spin_per_step(executor: Executor, subscription, housekeeping_s: float = HOUSEKEEPING_S
                   ) -> None:
     """Serve ``subscription`` (in loop_entities.ServedOutsideExecutors) from a wait on it
-    alone, and the
-    executor's nodes' other entities (parameters, services, timers, /clock) at least every
-    ``housekeeping_s``, all in this thread, until the context shuts down.
+    alone, and the executor's nodes' other entities (parameters, services, timers, /clock)
+    every ``housekeeping_s`` while messages arrive, every IDLE_HOUSEKEEPING_S once none has
+    for IDLE_AFTER_S, all in this thread, until the context shuts down.
 
     rclpy's executor rebuilds its wait set over every entity of its nodes in Python at each
     wake-up; for a node answering one message a step that was most of its CPU (a ping-pong's
@@ -80,20 +82,22 @@ def spin_per_step(executor: Executor, subscription, housekeeping_s: float = HOUS
     """
     context = executor.context
     wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
-    timeout_ns = round(housekeeping_s * 1e9)
-    next_housekeeping = time.monotonic()
+    last_message = last_pass = time.monotonic()
     while context.ok():
+        idle = time.monotonic() - last_message > IDLE_AFTER_S
+        interval = IDLE_HOUSEKEEPING_S if idle else housekeeping_s
         with subscription.handle:
             wait_set.clear_entities()
             wait_set.add_subscription(subscription.handle)
-            wait_set.wait(timeout_ns)
+            wait_set.wait(max(0, round((last_pass + interval - time.monotonic()) * 1e9)))
             if subscription.handle.pointer in wait_set.get_ready_entities("subscription"):
                 while (taken := subscription.handle.take_message(
                         subscription.msg_type, subscription.raw)) is not None:
                     subscription.callback(taken[0])
-        if time.monotonic() >= next_housekeeping:
+                last_message = time.monotonic()
+        if time.monotonic() - last_pass >= interval:
             _serve_ready(executor)
-            next_housekeeping = time.monotonic() + housekeeping_s
+            last_pass = time.monotonic()
     raise ExternalShutdownException()
 
 
