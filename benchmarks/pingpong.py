@@ -92,7 +92,7 @@ def pong(lean: bool = False) -> None:
     executor.add_node(node)
     try:
         if lean:
-            spin_per_step(executor, state_sub)
+            spin_per_step(executor, [state_sub])
         else:
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

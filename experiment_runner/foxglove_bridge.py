@@ -54,6 +54,7 @@ from experiment_runner.processes import GraphError
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
 from experiment_runner.recorder import type_name as ros_type_name
 from platform_sim import contract
+from platform_sim.loop_entities import take_all
 from platform_sim.node_main import BackgroundSpin
 from platform_sim.stopping import closing, stop_on_signals
 
@@ -186,15 +187,10 @@ class GraphGateway:
 
     def _take_per_step(self) -> None:
         """Relay what the per-step subscriptions hold, in log-time order (a step's /clock,
-        state and command in that order, as in a bag). ``handle.take_message`` is what rclpy's
-        executors call to take a message; rclpy has no public take."""
-        taken = []
-        for rank, (subscription, topic, log_time) in enumerate(self._per_step):
-            with subscription.handle:
-                while (message := subscription.handle.take_message(
-                        subscription.msg_type, True)) is not None:
-                    cdr = message[0]
-                    taken.append((log_time(cdr), rank, topic, cdr))
+        state and command in that order, as in a bag)."""
+        taken = [(log_time(cdr), rank, topic, cdr)
+                 for rank, (subscription, topic, log_time) in enumerate(self._per_step)
+                 for cdr in take_all(subscription)]
         taken.sort(key=lambda item: item[:2])
         for log_time_ns, _, topic, cdr in taken:
             self._relay(topic, cdr, log_time_ns)

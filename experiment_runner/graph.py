@@ -45,7 +45,8 @@ from experiment_runner.processes import (
 )
 from experiment_runner.recorder import Recorder
 from platform_sim import contract
-from platform_sim.node_main import close_nodes
+from platform_sim.loop_entities import ServedOutsideExecutors
+from platform_sim.node_main import close_nodes, spin_per_step
 from platform_sim.plant_node import REJECTIONS, PlantNode, StepTap
 from platform_sim.stopping import closing
 from servo_controller.trajectory_layout import trajectory_cdr
@@ -153,8 +154,10 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 if not outcome.done():
                     outcome.set_result(reason)
 
+            lockstep = experiment.plant.loop.lockstep
             recorder = Recorder(node, writer, period_ns, end,
-                                on_event=lambda cdr: [end(e) for e in _diagnostic_errors(cdr)])
+                                on_event=lambda cdr: [end(e) for e in _diagnostic_errors(cdr)],
+                                callback_group=ServedOutsideExecutors() if lockstep else None)
             recorder.publish_latched(contract.TRAJECTORY_TOPIC, JointTrajectory,
                                      trajectory_cdr(experiment.reference()))
             recorder.publish_latched(CONFIGURATION_TOPIC, String,
@@ -203,12 +206,16 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
 
             node.create_timer(0.05, watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
             try:
-                # Not spin_until_future_complete: in rclpy 7.1 it adds a done callback to the
-                # future on every callback it runs, so the runner's memory grew ~200 B a step.
-                # No timeout either: with one, every wait builds a timer of its own (a tenth
-                # of a step's cost); the watch timer wakes the loop often enough.
-                while not outcome.done():
-                    executor.spin_once()
+                if lockstep:  # the plant's commands and the recorder's events, as they come
+                    spin_per_step(executor, [plant.per_step_subscription, *recorder.subscriptions],
+                                  until=outcome.done)
+                else:  # the free-running plant's step timer needs the executor
+                    # Not spin_until_future_complete: in rclpy 7.1 it adds a done callback to
+                    # the future on every callback it runs (the runner's memory grew ~200 B a
+                    # step). No timeout either: with one, every wait builds a timer of its own;
+                    # the watch timer wakes the loop often enough.
+                    while not outcome.done():
+                        executor.spin_once()
             except (KeyboardInterrupt, ExternalShutdownException):
                 end(f"interrupted at step {recorder.complete_steps}")
             except Exception as exc:  # a failing callback (plant, recorder, disk)

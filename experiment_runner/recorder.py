@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterEvent
+from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -84,7 +85,10 @@ class Recorder:
     """The bag of one run, fed by the plant's tap, the runner's publications and /diagnostics."""
 
     def __init__(self, node: Node, writer: BagWriter, period_ns: int,
-                 on_error: Callable[[str], None], on_event: Callable[[bytes], None]) -> None:
+                 on_error: Callable[[str], None], on_event: Callable[[bytes], None],
+                 callback_group: CallbackGroup | None = None) -> None:
+        """``callback_group``: of the event subscriptions (``subscriptions``), e.g.
+        loop_entities.ServedOutsideExecutors to serve them with the plant's commands."""
         self.node, self.writer = node, writer
         self.ledger = StepLedger(period_ns, tuple(DATA_TOPICS))
         self._on_error = on_error
@@ -93,17 +97,19 @@ class Recorder:
         self._channels = {topic: writer.add_topic(topic, type_name(msg_type),
                                                   {"depth": contract.PER_STEP_HISTORY_DEPTH})
                           for topic, msg_type in DATA_TOPICS.items()}
-        for topic, msg_type in EVENT_TOPICS.items():
-            channel = writer.add_topic(topic, type_name(msg_type), "reliable")
-            node.create_subscription(msg_type, topic, self._event_callback(channel),
-                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
-                                     raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
+        subscribed = [(msg_type, topic, self._event_callback(
+            writer.add_topic(topic, type_name(msg_type), "reliable")))
+            for topic, msg_type in EVENT_TOPICS.items()]
         # Parameter changes at run time (live tuning), at the simulated time the loop is at.
         self._parameters_channel = writer.add_topic(PARAMETER_EVENTS_TOPIC,
                                                     type_name(ParameterEvent), "reliable")
-        node.create_subscription(ParameterEvent, PARAMETER_EVENTS_TOPIC, self._on_parameter_event,
-                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
-                                 raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
+        subscribed.append((ParameterEvent, PARAMETER_EVENTS_TOPIC, self._on_parameter_event))
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.subscriptions = tuple(
+            node.create_subscription(msg_type, topic, callback, qos, raw=True,
+                                     event_callbacks=NO_SUBSCRIPTION_EVENTS,
+                                     callback_group=callback_group)
+            for msg_type, topic, callback in subscribed)
 
     @property
     def complete_steps(self) -> int:

@@ -11,6 +11,10 @@ from platform_sim.model.disturbances import Disturbances
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 
+LOCKSTEP_TICK_S = 0.02
+"""The lockstep plant's wall-clock tick: the handshake's re-sends and the watchdog are checked
+this often."""
+
 
 @dataclass(frozen=True)
 class LoopConfig:
@@ -33,7 +37,8 @@ class LoopConfig:
         1, 1000))
     handshake_interval_s: float = field(default=0.1, metadata=spec(
         "start-up: the first state is re-sent at this wall-clock interval until the "
-        "controller has answered it", "s", 0.001, 10.0))
+        "controller has answered it (at least the plant's tick, LOCKSTEP_TICK_S)", "s",
+        LOCKSTEP_TICK_S, 10.0))
     saturation_alarm_s: float = field(default=2.0, metadata=spec(
         "servo alarm: a motor held at its force limit this long (simulated time) disables the "
         "drives; 0 = off. A limit cycle that only touches the limit is a result, not an alarm",

@@ -6,11 +6,12 @@ waits, once or twice per step, and the default ones of a publisher and a subscri
 the loop more than the step's own arithmetic. A QoS mismatch is still reported by the default
 handlers of the other side (``ros2 topic echo``, a user's node) and by ``ros2 topic info -v``.
 A node's per-step subscription is in ``ServedOutsideExecutors``: ``node_main.spin_per_step``
-waits on it alone.
+waits on it alone, and ``take_all`` takes what it holds.
 """
 from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 from platform_sim import contract
 
@@ -32,3 +33,17 @@ class ServedOutsideExecutors(CallbackGroup):
 
     def ending_execution(self, entity) -> None:
         pass
+
+
+def take_all(subscription: Subscription) -> list:
+    """Every message ``subscription`` holds now, oldest first (raw: the CDR bytes); taken
+    before any is handled, so a callback that raises leaves no handle in use.
+
+    ``handle.take_message`` is what rclpy's executors call to take one; rclpy 7.1 has no
+    public take."""
+    taken_all = []
+    with subscription.handle:
+        while (taken := subscription.handle.take_message(subscription.msg_type,
+                                                         subscription.raw)) is not None:
+            taken_all.append(taken[0])
+    return taken_all

@@ -10,10 +10,12 @@ shutting down, not a failure; so is pybind11's RuntimeError out of a message con
 stop signal interrupted. A configuration error ends the process with one line naming the
 parameter and exit code 2.
 """
+import math
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -27,7 +29,9 @@ from rclpy.executors import (
 )
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
+from platform_sim.loop_entities import take_all
 from platform_sim.stopping import closing, stop_on_signals, stop_requested
 
 
@@ -43,7 +47,7 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
         if per_step is None:
             executor.spin()
         else:
-            spin_per_step(executor, per_step)
+            spin_per_step(executor, [per_step])
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
@@ -66,14 +70,18 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
 HOUSEKEEPING_S = 0.01
 IDLE_HOUSEKEEPING_S = 0.1  # after IDLE_AFTER_S without a message: an idle node costs ~1 %
 IDLE_AFTER_S = 1.0
+SHORTEST_PASS_INTERVAL_S = 1e-3  # a timer due sooner waits for the pass after
 
 
-def spin_per_step(executor: Executor, subscription, housekeeping_s: float = HOUSEKEEPING_S
-                  ) -> None:
-    """Serve ``subscription`` (in loop_entities.ServedOutsideExecutors) from a wait on it
-    alone, and the executor's nodes' other entities (parameters, services, timers, /clock)
-    every ``housekeeping_s`` while messages arrive, every IDLE_HOUSEKEEPING_S once none has
-    for IDLE_AFTER_S, all in this thread, until the context shuts down.
+def spin_per_step(executor: Executor, subscriptions: Sequence[Subscription],
+                  until: Callable[[], bool] = lambda: False,
+                  housekeeping_s: float = HOUSEKEEPING_S) -> None:
+    """Serve ``subscriptions`` (in loop_entities.ServedOutsideExecutors) from a wait on them
+    alone, and the executor's nodes' other entities (parameters, services, timers, /clock) in
+    a pass every ``housekeeping_s`` while messages arrive, every IDLE_HOUSEKEEPING_S once
+    none has for IDLE_AFTER_S, and whenever one of their timers is due; all in this thread,
+    until ``until()`` (checked after every wake-up) or the context shuts down
+    (ExternalShutdownException).
 
     rclpy's executor rebuilds its wait set over every entity of its nodes in Python at each
     wake-up; for a node answering one message a step that was most of its CPU (a ping-pong's
@@ -81,24 +89,39 @@ def spin_per_step(executor: Executor, subscription, housekeeping_s: float = HOUS
     is rclpy's own low-level one (its executors use it; rclpy 7.1 has no public one).
     """
     context = executor.context
-    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
-    last_message = last_pass = time.monotonic()
-    while context.ok():
-        idle = time.monotonic() - last_message > IDLE_AFTER_S
-        interval = IDLE_HOUSEKEEPING_S if idle else housekeeping_s
-        with subscription.handle:
+    wait_set = _rclpy.WaitSet(len(subscriptions), 0, 0, 0, 0, 0, context.handle)
+    handles = [subscription.handle for subscription in subscriptions]
+    last_message = time.monotonic()
+    next_pass = last_message + housekeeping_s
+    while not until():
+        if not context.ok():
+            raise ExternalShutdownException()
+        with ExitStack() as in_use:
             wait_set.clear_entities()
-            wait_set.add_subscription(subscription.handle)
-            wait_set.wait(max(0, round((last_pass + interval - time.monotonic()) * 1e9)))
-            if subscription.handle.pointer in wait_set.get_ready_entities("subscription"):
-                while (taken := subscription.handle.take_message(
-                        subscription.msg_type, subscription.raw)) is not None:
-                    subscription.callback(taken[0])
+            for handle in handles:
+                in_use.enter_context(handle)
+                wait_set.add_subscription(handle)
+            wait_set.wait(max(0, round((next_pass - time.monotonic()) * 1e9)))
+            ready = wait_set.get_ready_entities("subscription")
+        for subscription, handle in zip(subscriptions, handles, strict=True):
+            if handle.pointer in ready:
+                for message in take_all(subscription):
+                    subscription.callback(message)
                 last_message = time.monotonic()
-        if time.monotonic() - last_pass >= interval:
+        now = time.monotonic()
+        if now >= next_pass:
             _serve_ready(executor)
-            last_pass = time.monotonic()
-    raise ExternalShutdownException()
+            idle = now - last_message > IDLE_AFTER_S
+            next_pass = now + max(SHORTEST_PASS_INTERVAL_S,
+                                  min(IDLE_HOUSEKEEPING_S if idle else housekeeping_s,
+                                      _next_timer_s(executor)))
+
+
+def _next_timer_s(executor: Executor) -> float:
+    """Seconds until the next timer of the executor's nodes is due (inf if none is)."""
+    due_ns = [due for node in executor.get_nodes() for timer in node.timers
+              if (due := timer.time_until_next_call()) is not None]
+    return min(due_ns) * 1e-9 if due_ns else math.inf
 
 
 def _serve_ready(executor: Executor) -> None:

@@ -25,10 +25,15 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from platform_sim import contract, messages
-from platform_sim.config import PlantConfig
+from platform_sim.config import LOCKSTEP_TICK_S, PlantConfig
 from platform_sim.drive_state import FAULT, Drives
 from platform_sim.lockstep import LockstepProtocol
-from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS, PER_STEP_QOS
+from platform_sim.loop_entities import (
+    NO_PUBLISHER_EVENTS,
+    NO_SUBSCRIPTION_EVENTS,
+    PER_STEP_QOS,
+    ServedOutsideExecutors,
+)
 from platform_sim.machine import PlantFault
 from platform_sim.node_main import spin_node
 from platform_sim.ros_parameters import ParameterSet
@@ -69,14 +74,19 @@ class PlantNode(Node):
                                                event_callbacks=NO_PUBLISHER_EVENTS)
         self.diag_pub = self.create_publisher(messages.DiagnosticArray,
                                               contract.DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(JointState, contract.COMMAND_TOPIC, self._on_command,
-                                 PER_STEP_QOS, raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS)
+        # Lockstep: served by spin_node (or the runner) outside the executor, spin_per_step;
+        # free-running, the step timer needs the executor.
+        commands = self.create_subscription(
+            JointState, contract.COMMAND_TOPIC, self._on_command, PER_STEP_QOS, raw=True,
+            event_callbacks=NO_SUBSCRIPTION_EVENTS,
+            callback_group=ServedOutsideExecutors() if loop.lockstep else None)
+        self.per_step_subscription = commands if loop.lockstep else None
         self.create_service(SetBool, "/platform/servo_on", self._on_servo_on)
         self.create_service(Trigger, "/platform/emergency_stop", self._on_emergency_stop)
         self.create_service(Trigger, "/platform/reset_alarm", self._on_reset_alarm)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if loop.lockstep:
-            self.create_timer(0.02, self._on_tick, clock=self._wall)
+            self.create_timer(LOCKSTEP_TICK_S, self._on_tick, clock=self._wall)
         else:
             self._held_forces, self._held_step = np.zeros(2), None
             self._free_run_timer = self._start_free_run_timer()

@@ -1,6 +1,8 @@
 """Parameter sets through the nodes' real parameter services (as ``ros2 param set`` makes them):
 a valid set shows in the next states or commands, an invalid one is refused with its parameter
 and reason and changes nothing, a read-only one says so, and the node keeps running."""
+import time
+
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -10,6 +12,7 @@ from sensor_msgs.msg import JointState
 from experiment_runner.testing import latest_status
 from experiment_runner.trajectories import TrajectorySpec, sample
 from platform_sim import contract, messages
+from platform_sim.config import LOCKSTEP_TICK_S
 from platform_sim.contract import PlatformMeasurement
 from platform_sim.loop_entities import PER_STEP_QOS
 from servo_controller.registry import CONTROLLERS
@@ -131,3 +134,21 @@ def test_controller_gain_sets_are_transactions(ros_graph, controller):
     assert abs(answer()).max() == pytest.approx(1.0)  # alive, and nothing changed
     (period,) = describe(ros_graph, node, "period_s")
     assert period.read_only
+
+
+def test_the_handshake_resends_the_first_state_at_its_interval(ros_graph):
+    """No controller answers: the plant re-sends step 0 every ``loop.handshake_interval_s`` (on
+    its 20 ms tick), also once its loop has idled past the per-step loop's 1 s (whose own
+    housekeeping then slows to 100 ms); an interval below the tick is refused, not ignored."""
+    arrivals: list[float] = []
+    ros_graph.probe.create_subscription(JointState, contract.STATE_TOPIC,
+                                        lambda _: arrivals.append(time.monotonic()),
+                                        PER_STEP_QOS, raw=True)
+    ros_graph.start_plant(fidelity="analytical", **{"loop.handshake_interval_s": LOCKSTEP_TICK_S})
+    ros_graph.wait_for(lambda: len(arrivals) > 1 and arrivals[-1] - arrivals[0] > 3.0, 30,
+                       "3 s of re-sent first states")
+    late = np.diff([t for t in arrivals if t > arrivals[0] + 1.5])  # the loop idles by now
+    assert LOCKSTEP_TICK_S * 0.9 < np.median(late) < 2.5 * LOCKSTEP_TICK_S, np.median(late)
+
+    assert refused(ros_graph.set_parameters("/platform_sim", {
+        "loop.handshake_interval_s": LOCKSTEP_TICK_S / 2}), "handshake_interval_s", "out of range")
