@@ -5,7 +5,13 @@ with its in-process bridge (``--foxglove``, fed from the plant's tap) and one cl
 to every channel; the runner with a standalone ``foxglove-bridge`` process (a best-effort DDS
 reader of the per-step topics) and one client. The client is a process of its own, as Foxglove
 would be. Ratios are each round's against its own run without a bridge; the medians are
-reported (goal: at most 1.10). Two counter-experiments split the standalone bridge's cost:
+reported (goal: at most 1.10). A loaded host's speed drifts between runs by more than that,
+so each round also has one run with the in-process bridge where a client connects for a second,
+leaves for a second, and again (``paired_client_ratio``): each connected second's step time
+over the unconnected ones either side, for a client that decodes every frame in Python
+(``ProtocolClient``) and for one that only drains its socket (``DrainingClient``: the bridge's
+own cost to the host, as with a Foxglove on another machine). Two counter-experiments split
+the standalone bridge's cost:
 the run with only its DDS side (``benchmarks.dds_reader polled``: no server, no client), and
 with a plain rclpy subscriber woken per message instead. Beside them, the bridge's own work per
 step (the three relays the plant's tap makes) with and without a client: the part of the ratio
@@ -15,10 +21,13 @@ the noise of a loaded host cannot hide.
 as part of benchmarks.run.
 """
 import argparse
+import base64
+import contextlib
 import json
 import os
 import resource
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -30,6 +39,7 @@ from ament_index_python.packages import get_package_prefix
 
 from experiment_runner.experiment import Experiment
 from experiment_runner.foxglove_bridge import PER_STEP_TOPICS, FoxgloveBridge, free_port
+from experiment_runner.foxglove_client import SUBPROTOCOLS
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import DomainLease, graph_environment, with_own_prefix
 from platform_sim import contract, messages
@@ -97,6 +107,175 @@ def dds_reader_us(e: Experiment, work: Path, mode: str) -> float:
         _stop(reader)
 
 
+WINDOW_S = 1.0
+CLIENT_KINDS = ("decoding", "draining")
+EDGE_S = 0.1  # left out at both ends of a window: connecting, leaving, the 50 ms sampling
+
+
+class DrainingClient:
+    """A foxglove.websocket.v1 client on a bare socket that subscribes to every channel, then
+    only drains the socket: the bridge's whole cost to this host (the server, its sender, the
+    loopback TCP) without a client's own per-message work, as with a Foxglove running on
+    another machine. ``ProtocolClient`` is the client that decodes every frame, in Python."""
+
+    def __init__(self, port: int, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.sock = socket.create_connection(("127.0.0.1", port), timeout=5)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+                           f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                           "Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: "
+                           f"{', '.join(SUBPROTOCOLS)}\r\n\r\n").encode())
+        self._buffer = b""
+        while b"\r\n\r\n" not in self._buffer:
+            self._read()
+        head, self._buffer = self._buffer.split(b"\r\n\r\n", 1)
+        if b" 101 " not in head.split(b"\r\n")[0]:
+            raise OSError(f"no WebSocket upgrade: {head[:80]!r}")
+        self.bytes = 0
+
+    def _read(self) -> None:
+        chunk = self.sock.recv(1 << 16)
+        if not chunk:
+            raise ConnectionError("the server closed the connection")
+        self._buffer += chunk
+
+    def _frame(self) -> tuple[int, bytes]:
+        """The next server frame (unmasked, as servers send them): (opcode, payload)."""
+        while len(self._buffer) < 2:
+            self._read()
+        opcode, length = self._buffer[0] & 0x0F, self._buffer[1] & 0x7F
+        header = 2 + {126: 2, 127: 8}.get(length, 0)
+        while len(self._buffer) < header:
+            self._read()
+        if length >= 126:
+            length = int.from_bytes(self._buffer[2:header], "big")
+        while len(self._buffer) < header + length:
+            self._read()
+        payload = self._buffer[header:header + length]
+        self._buffer = self._buffer[header + length:]
+        return opcode, payload
+
+    def subscribe_all(self, timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        channels: list[int] = []
+        while not channels:
+            if time.monotonic() > deadline:
+                raise TimeoutError("no channels advertised")
+            opcode, payload = self._frame()
+            if opcode == 0x1 and (message := json.loads(payload))["op"] == "advertise":
+                channels = [c["id"] for c in message["channels"]]
+        self._send(0x1, json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": k, "channelId": c} for k, c in enumerate(channels)]}).encode())
+
+    def _send(self, opcode: int, payload: bytes) -> None:
+        """One final frame, masked as a client's must be."""
+        mask = os.urandom(4)
+        masked = bytes(b ^ mask[k % 4] for k, b in enumerate(payload))
+        length = (bytes([0x80 | len(payload)]) if len(payload) < 126
+                  else bytes([0x80 | 126]) + len(payload).to_bytes(2, "big"))
+        self.sock.sendall(bytes([0x80 | opcode]) + length + mask + masked)
+
+    def drain_until(self, end: float) -> None:
+        buffer = bytearray(1 << 20)
+        while (left := end - time.monotonic()) > 0:
+            self.sock.settimeout(left)
+            try:
+                received = self.sock.recv_into(buffer)
+            except TimeoutError:
+                return
+            if not received:
+                raise ConnectionError("the server closed the connection")
+            self.bytes += received
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self._send(0x8, (1000).to_bytes(2, "big"))  # a normal closure
+        self.sock.close()
+
+
+def alternating_client(port: int, window_s: float, kind: str) -> dict:
+    """Connect (a ``decoding`` ProtocolClient or a ``draining`` DrainingClient), subscribe to
+    every channel and read for ``window_s``, leave for as long, and again, until the server
+    goes: the (connected, left) monotonic times of each stay."""
+    from websockets.exceptions import ConnectionClosed
+
+    from experiment_runner.foxglove_client import ProtocolClient
+    stays, received = [], 0
+    while True:
+        timeout_s = 30.0 if not stays else 2.0
+        try:
+            client = (ProtocolClient(port, timeout_s) if kind == "decoding"
+                      else DrainingClient(port, timeout_s))
+        except OSError:  # the run is over
+            return {"stays": stays, "received": received}
+        connected = time.monotonic()
+        try:
+            if kind == "decoding":
+                client.wait_for(lambda c=client: c.channels, 10, "channels")
+                for topic in client.channels:
+                    client.subscribe(topic)
+                while time.monotonic() < connected + window_s:
+                    client.pump(connected + window_s - time.monotonic())
+                received += sum(len(m) for m in client.messages.values())
+            else:
+                client.subscribe_all()
+                client.drain_until(connected + window_s)
+                received += client.bytes
+        except (ConnectionClosed, ConnectionError, TimeoutError, OSError):
+            return {"stays": stays, "received": received}
+        finally:
+            client.close()
+        stays.append((connected, time.monotonic()))
+        time.sleep(window_s)
+
+
+def paired_client_ratio(e: Experiment, work: Path, kind: str,
+                        window_s: float = WINDOW_S) -> dict:
+    """One recorded run with the in-process bridge, a client connected every other window:
+    each connected window's step time over the mean of the unconnected ones either side.
+
+    Pairs a second apart in one run see the same host, where separate runs a minute apart
+    see its speed drift by up to 50 %. The bridge is there all along; what it costs with no
+    client is ``relay_per_step``'s ``no_client_us``."""
+    port = free_port()
+    samples: list[tuple[float, int]] = []
+    client = subprocess.Popen([sys.executable, "-m", "benchmarks.foxglove",
+                               "--alternating-client", str(port), str(window_s), kind],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        run_experiment(e, work, options=RunOptions(
+            show_progress=False, foxglove_port=port,
+            on_progress=lambda done: samples.append((time.monotonic(), done))))
+    finally:
+        reported = json.loads(client.communicate(timeout=60)[0] or '{"stays": []}')
+    stays = reported["stays"]
+    times, steps = np.array(samples).T
+
+    def step_us(start: float, end: float) -> float | None:
+        inside = np.flatnonzero((times >= start + EDGE_S) & (times <= end - EDGE_S))
+        if inside.size < 2 or steps[inside[-1]] == steps[inside[0]] or steps[inside[0]] == 0:
+            return None  # not a window of the running loop
+        first, last = inside[0], inside[-1]
+        return float((times[last] - times[first]) / (steps[last] - steps[first]) * 1e6)
+
+    ratios = []
+    for (start, end), before, after in zip(stays[1:-1], stays[:-2], stays[2:], strict=True):
+        connected, apart = step_us(start, end), [step_us(before[1], start),
+                                                 step_us(end, after[0])]
+        if connected is not None and None not in apart:
+            ratios.append(connected / float(np.mean(apart)))
+    return {"pairs": len(ratios), "ratios": ratios, "received": reported.get("received"),
+            "ratio": float(np.median(ratios)) if ratios else None}
+
+
 def relay_us_per_step(steps: int = 20_000) -> dict:
     """The bridge's own work per step (three relays) with one client subscribed to every
     channel, and without a client: what the tap adds to the plant's process, free of the
@@ -154,7 +333,9 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
             standalone_bridge_us, e, work / f"fox_alone{r}")
         polled = dds_reader_us(e, work / f"fox_polled{r}", "polled")
         callbacks = dds_reader_us(e, work / f"fox_callbacks{r}", "callbacks")
-        rows.append({"without_us": without, "in_process_us": in_process,
+        paired = {kind: paired_client_ratio(e, work / f"fox_paired_{kind}{r}", kind)
+                  for kind in CLIENT_KINDS}
+        rows.append({"paired": paired,"without_us": without, "in_process_us": in_process,
                      "standalone_us": standalone, "in_process_ratio": in_process / without,
                      "standalone_ratio": standalone / without,
                      "dds_reader_polled_ratio": polled / without,
@@ -170,16 +351,36 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
         "dds_reader_polled_ratio", "dds_reader_callbacks_ratio", "without_cpu_us",
         "in_process_cpu_us", "standalone_cpu_us", "in_process_cpu_ratio",
         "standalone_cpu_ratio")}
-    return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians}
+    paired = {}
+    for kind in CLIENT_KINDS:
+        ratios = [x for row in rows for x in row["paired"][kind]["ratios"]]
+        paired[kind] = {"pairs": len(ratios), "median": float(np.median(ratios)) if ratios
+                        else None, "range": [min(ratios), max(ratios)] if ratios else None}
+    return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians,
+            "paired_client_ratio": paired}
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="benchmarks.foxglove", description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
     p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--alternating-client", nargs=3, metavar=("PORT", "WINDOW_S", "KIND"),
+                   help="be paired_client_ratio's client (KIND: decoding or draining): print "
+                        "its stays as JSON")
+    p.add_argument("--paired-only", action="store_true",
+                   help="only the paired measure, once per round")
     args = p.parse_args(argv)
+    if args.alternating_client:
+        port, window_s, kind = args.alternating_client
+        print(json.dumps(alternating_client(int(port), float(window_s), kind)))
+        return 0
     from benchmarks.run import experiment  # (benchmarks.run imports this module)
     with TemporaryDirectory() as tmp:
+        if args.paired_only:
+            print(json.dumps([{kind: paired_client_ratio(experiment(args.seconds),
+                                                         Path(tmp) / f"{kind}{r}", kind)
+                               for kind in CLIENT_KINDS} for r in range(args.rounds)], indent=2))
+            return 0
         print(json.dumps(bench(experiment(args.seconds), Path(tmp), args.rounds), indent=2))
     return 0
 

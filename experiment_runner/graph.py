@@ -15,6 +15,7 @@ import sys
 import tempfile
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,6 +66,8 @@ class RunOptions:
     # another host (or network namespace) in the same domain can take part.
     discovery_range: str = "LOCALHOST"
     foxglove_port: int | None = None  # a live Foxglove bridge in the runner's process
+    # Called with the steps complete in the bag, every 50 ms of wall time of the run.
+    on_progress: Callable[[int], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -181,6 +184,8 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             def watch() -> None:
                 done = recorder.complete_steps
                 progress.show(done)
+                if options.on_progress is not None:
+                    options.on_progress(done)
                 now = time.monotonic()
                 if done != last_change[1]:
                     last_change[:] = [now, done]

@@ -41,13 +41,17 @@ def short_cyclic(controller: str = "pdf", **plant) -> Experiment:
 def recorded(tmp_path_factory):
     experiment = short_cyclic("smc")
     bag = tmp_path_factory.mktemp("graph") / "bag"
-    result = run_experiment(experiment, bag, options=RunOptions(show_progress=False))
-    return experiment, result
+    progress: list[int] = []
+    result = run_experiment(experiment, bag, options=RunOptions(show_progress=False,
+                                                                on_progress=progress.append))
+    return experiment, result, progress
 
 
 def test_every_step_is_in_the_bag_once_and_decodes(recorded):
-    experiment, result = recorded
+    experiment, result, progress = recorded
     assert result.steps == experiment.steps
+    # on_progress saw the count of complete steps rise to the last (every 50 ms of the run)
+    assert progress == sorted(progress) and progress[-1] == experiment.steps, progress[-5:]
     stamps = {t: [] for t in DATA_TOPICS}
     decoder = DecoderFactory()
     decoders = {}
@@ -70,7 +74,7 @@ def test_every_step_is_in_the_bag_once_and_decodes(recorded):
 
 
 def test_the_loop_moves_the_platform_and_commands_answer_their_states(recorded):
-    experiment, result = recorded
+    experiment, result, _ = recorded
     run = load_run(result.bag)
     assert np.array_equal(run.command_time_ns, run.state_time_ns)
     assert np.array_equal(run.clock_time_ns, run.state_time_ns)
@@ -93,7 +97,7 @@ def run_plant(experiment: Experiment, result):
 
 
 def test_graph_run_equals_the_in_process_run_exactly(recorded):
-    experiment, result = recorded
+    experiment, result, _ = recorded
     graph = load_run(result.bag)
     alone = run_in_process(experiment)
     for name in ("state_time_ns", "position", "velocity", "applied_force_n", "command_force_n"):
@@ -195,7 +199,7 @@ def test_graph_run_with_alarms_an_e_stop_and_resets_equals_the_in_process_run(ro
 
 def test_the_bag_opens_in_rosbags_without_warnings(recorded):
     from rosbags.highlevel import AnyReader
-    experiment, result = recorded
+    experiment, result, _ = recorded
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with AnyReader([result.bag]) as reader:
@@ -207,7 +211,7 @@ def test_the_bag_opens_in_rosbags_without_warnings(recorded):
 
 
 def test_same_configuration_gives_the_same_bag_even_under_load(recorded, tmp_path):
-    experiment, result = recorded
+    experiment, result, _ = recorded
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
         again = run_experiment(experiment, tmp_path / "again",
