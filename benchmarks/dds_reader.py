@@ -24,7 +24,9 @@ def main(mode: str) -> int:
     context = rclpy.get_default_context()
     try:
         if mode == "polled":
-            gateway = GraphGateway(context, PER_STEP_TOPICS, lambda topic, cdr, t: None)
+            # as a watched bridge's: reading every per-step topic
+            gateway = GraphGateway(context, PER_STEP_TOPICS, lambda topic, cdr, t: None,
+                                   watched=lambda topic: True)
             gateway.start()
             try:
                 while True:

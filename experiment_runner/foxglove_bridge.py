@@ -34,6 +34,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import foxglove
 import rclpy
@@ -45,6 +46,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
 
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC
@@ -134,13 +136,24 @@ def _relaying(relay: Relay, topic: str, type_name: str) -> Callable[[bytes], Non
     return lambda cdr: relay(topic, cdr, log_time(cdr))
 
 
+@dataclass
+class _PerStepTopic:
+    """A per-step topic the standalone bridge relays, and its DDS reader while watched."""
+
+    topic: str
+    msg_type: type
+    log_time: Callable[[bytes], int]
+    subscription: Subscription | None = None
+
+
 class GraphGateway:
     """The bridge's ROS side: its own node, spun in a thread of its own, with raw subscriptions
     to the topics it relays, parameter clients of the graph's nodes and the platform services.
     The SDK calls its request handlers on its own threads; they wait for the ROS answers."""
 
     def __init__(self, context: rclpy.Context, subscriptions: dict[str, str],
-                 relay: Relay) -> None:
+                 relay: Relay, watched: Callable[[str], bool]) -> None:
+        """``watched(topic)``: whether a client is subscribed to that topic's channel."""
         self.node = rclpy.create_node("foxglove_bridge", context=context,
                                       start_parameter_services=False)
         # The per-step topics on a node no executor spins: taken in batches (``_take_per_step``).
@@ -148,13 +161,12 @@ class GraphGateway:
         self._per_step_node = (rclpy.create_node("foxglove_bridge_per_step", context=context,
                                                  start_parameter_services=False)
                                if PER_STEP_TOPICS.keys() & subscriptions.keys() else None)
-        self._relay, self._per_step = relay, []
+        self._relay, self._watched = relay, watched
+        self._per_step: list[_PerStepTopic] = []
         for topic, type_name in subscriptions.items():
             if topic in PER_STEP_TOPICS:
-                subscription = self._per_step_node.create_subscription(
-                    message_class(type_name), topic, lambda cdr: None, BEST_EFFORT_QOS,
-                    raw=True)
-                self._per_step.append((subscription, topic, log_time_function(topic, type_name)))
+                self._per_step.append(_PerStepTopic(topic, message_class(type_name),
+                                                    log_time_function(topic, type_name)))
                 continue
             qos = LATCHED_QOS if topic in LATCHED_TOPICS else EVENT_QOS
             self.node.create_subscription(message_class(type_name), topic,
@@ -187,10 +199,24 @@ class GraphGateway:
 
     def _take_per_step(self) -> None:
         """Relay what the per-step subscriptions hold, in log-time order (a step's /clock,
-        state and command in that order, as in a bag)."""
-        taken = [(log_time(cdr), rank, topic, cdr)
-                 for rank, (subscription, topic, log_time) in enumerate(self._per_step)
-                 for cdr in take_all(subscription)]
+        state and command in that order, as in a bag).
+
+        A per-step topic has its DDS reader only while a client watches its channel (as
+        foxglove_bridge does): every reader costs each of the loop's writes, and an idle
+        bridge would cost the loop as much as a watched one (``benchmarks.dds_reader``)."""
+        taken = []
+        for rank, relayed in enumerate(self._per_step):
+            watched = self._watched(relayed.topic)
+            if watched and relayed.subscription is None:
+                relayed.subscription = self._per_step_node.create_subscription(
+                    relayed.msg_type, relayed.topic, lambda cdr: None, BEST_EFFORT_QOS,
+                    raw=True)
+            elif not watched and relayed.subscription is not None:
+                self._per_step_node.destroy_subscription(relayed.subscription)
+                relayed.subscription = None
+            if relayed.subscription is not None:
+                taken += [(relayed.log_time(cdr), rank, relayed.topic, cdr)
+                          for cdr in take_all(relayed.subscription)]
         taken.sort(key=lambda item: item[:2])
         for log_time_ns, _, topic, cdr in taken:
             self._relay(topic, cdr, log_time_ns)
@@ -334,16 +360,17 @@ class FoxgloveBridge:
                  backlog: int = DEFAULT_BACKLOG) -> None:
         self.sdk_context = foxglove.Context()
         self._calls, self._calls_in_flight = threading.Condition(), 0
-        self._log = {}
+        self._log, self._channels = {}, {}
         for topic, type_name in topics.items():
             channel = foxglove.Channel(topic, message_encoding="cdr",
                                        schema=_ros2msg(type_name, message_definition(type_name)),
                                        context=self.sdk_context)
-            self._log[topic] = channel.base.log
+            self._log[topic], self._channels[topic] = channel.base.log, channel
         self.gateway = None
         options = {}
         if context is not None:
-            self.gateway = GraphGateway(context, subscriptions or {}, self._from_graph)
+            self.gateway = GraphGateway(context, subscriptions or {}, self._from_graph,
+                                        lambda topic: self._channels[topic].has_sinks())
             options = {"capabilities": [Capability.Parameters, Capability.Services],
                        "server_listener": _Listener(self),
                        "services": [foxglove.Service(name, schema=service_schema(type_name),

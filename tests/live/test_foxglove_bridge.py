@@ -17,6 +17,7 @@ from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 from rcl_interfaces.msg import Log
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from websockets.exceptions import ConnectionClosed
@@ -41,6 +42,8 @@ from experiment_runner.processes import DomainLease, graph_environment
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC
 from experiment_runner.testing import payload_digests
 from platform_sim import contract, messages
+from platform_sim.contract import PlatformMeasurement
+from platform_sim.loop_entities import PER_STEP_QOS
 
 LIB = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner"
 PK1V = "/pdf_controller.pk1v"
@@ -168,6 +171,46 @@ SERVICE_NAMES = ("/platform/servo_on", "/platform/emergency_stop", "/platform/re
 
 
 # -- standalone: many clients, a stalled one, one that leaves; and the player ----------------
+@pytest.mark.graph
+def test_the_standalone_bridge_reads_a_per_step_topic_only_while_a_client_watches_it(ros_graph):
+    """Each DDS reader costs every write of the loop: the bridge has one for a per-step topic
+    while, and only while, a client is subscribed to its channel."""
+    port = free_port()
+    ros_graph.start("foxglove_bridge", "experiment_runner", "foxglove_bridge",
+                    arguments=["--port", str(port)])
+    probe = ros_graph.probe
+
+    def readers() -> dict[str, int]:
+        return {topic: probe.count_subscribers(topic) for topic in PER_STEP_TOPICS}
+    ros_graph.wait_for(lambda: probe.count_subscribers(contract.DIAGNOSTICS_TOPIC) >= 1, 30,
+                       "the bridge's event subscriptions")
+    idle = dict.fromkeys(PER_STEP_TOPICS, 0)
+    assert readers() == idle
+    client = ProtocolClient(port)
+    try:
+        client.wait_for(lambda: set(PER_STEP_TOPICS) <= set(client.channels), 30, "channels")
+        watching = {**idle, contract.STATE_TOPIC: 1}
+        states = client.subscribe(contract.STATE_TOPIC)
+        ros_graph.wait_for(lambda: readers() == watching, 10, "a reader of the states only")
+        publisher = probe.create_publisher(JointState, contract.STATE_TOPIC, PER_STEP_QOS)
+        state = messages.encode_state(PlatformMeasurement(5_000_000, np.zeros(8), np.zeros(8),
+                                                          np.zeros(2)))
+
+        def relayed() -> bool:
+            publisher.publish(state)
+            return bool(client.messages.get(states))
+        client.wait_for(relayed, 10, "a state relayed")
+        assert client.messages[states][0] == (5_000_000, state)
+
+        client.send("unsubscribe", subscriptionIds=[states])
+        ros_graph.wait_for(lambda: readers() == idle, 10, "no reader after unsubscribing")
+        client.subscribe(contract.STATE_TOPIC)
+        ros_graph.wait_for(lambda: readers() == watching, 10, "a reader again")
+    finally:
+        client.close()
+    ros_graph.wait_for(lambda: readers() == idle, 10, "no reader once the client has left")
+
+
 def _reader(client: ProtocolClient, stop: threading.Event, leave_after: int | None) -> None:
     client.subscriptions = {topic: client.subscribe(topic) for topic in CONTRACT_TOPICS}
     states = client.subscriptions[contract.STATE_TOPIC]
