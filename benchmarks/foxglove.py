@@ -204,18 +204,25 @@ class DrainingClient:
 def alternating_client(port: int, window_s: float, kind: str) -> dict:
     """Connect (a ``decoding`` ProtocolClient or a ``draining`` DrainingClient), subscribe to
     every channel and read for ``window_s``, leave for as long, and again, until the server
-    goes: the (connected, left) monotonic times of each stay."""
+    goes: the (connected, left) monotonic times of each stay. A stay that fails on a slow host
+    (a handshake or the advertisement late) is left out, and the next one tried."""
     from websockets.exceptions import ConnectionClosed
 
     from experiment_runner.foxglove_client import ProtocolClient
     stays, received = [], 0
+    up_by = time.monotonic() + 30.0  # for the runner's server to come up
     while True:
-        timeout_s = 30.0 if not stays else 2.0
         try:
-            client = (ProtocolClient(port, timeout_s) if kind == "decoding"
-                      else DrainingClient(port, timeout_s))
-        except OSError:  # the run is over
-            return {"stays": stays, "received": received}
+            client = (ProtocolClient(port, timeout_s=0.0) if kind == "decoding"
+                      else DrainingClient(port, timeout_s=0.0))
+        except ConnectionRefusedError:
+            if stays or time.monotonic() > up_by:  # the run is over
+                return {"stays": stays, "received": received}
+            time.sleep(0.2)
+            continue
+        except OSError as exc:
+            print(f"alternating client: connecting: {exc!r}", file=sys.stderr, flush=True)
+            continue
         connected = time.monotonic()
         try:
             if kind == "decoding":
@@ -229,11 +236,13 @@ def alternating_client(port: int, window_s: float, kind: str) -> dict:
                 client.subscribe_all()
                 client.drain_until(connected + window_s)
                 received += client.bytes
-        except (ConnectionClosed, ConnectionError, TimeoutError, OSError):
+            stays.append((connected, time.monotonic()))
+        except (ConnectionClosed, ConnectionError):  # the server went: the run is over
             return {"stays": stays, "received": received}
+        except (AssertionError, OSError) as exc:  # slow: this stay does not count
+            print(f"alternating client: a stay failed: {exc!r}", file=sys.stderr, flush=True)
         finally:
             client.close()
-        stays.append((connected, time.monotonic()))
         time.sleep(window_s)
 
 
