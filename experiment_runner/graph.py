@@ -49,7 +49,7 @@ from platform_sim import contract
 from platform_sim.loop_entities import ServedOutsideExecutors
 from platform_sim.node_main import close_nodes, spin_per_step
 from platform_sim.plant_node import REJECTIONS, PlantNode, StepTap
-from platform_sim.stopping import closing
+from platform_sim.stopping import closing, stop_requested
 from servo_controller.trajectory_layout import trajectory_cdr
 
 HOST_PROCESS = "experiment_runner+platform_sim"  # the runner's process, hosting the plant
@@ -218,9 +218,11 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                     # Not spin_until_future_complete: in rclpy 7.1 it adds a done callback to
                     # the future on every callback it runs (the runner's memory grew ~200 B a
                     # step). No timeout either: with one, every wait builds a timer of its own;
-                    # the watch timer wakes the loop often enough.
-                    while not outcome.done():
-                        executor.spin_once()
+                    # the watch timer wakes the loop often enough. A stop signal is taken
+                    # between two spins (node_main.spin_until_stopped says why).
+                    with closing():
+                        while not outcome.done() and not stop_requested():
+                            executor.spin_once()
             except (KeyboardInterrupt, ExternalShutdownException):
                 end(f"interrupted at step {recorder.complete_steps}")
             except Exception as exc:  # a failing callback (plant, recorder, disk)

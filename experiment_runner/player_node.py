@@ -44,8 +44,8 @@ from std_srvs.srv import Trigger
 
 from experiment_runner.bag.reader import bag_files, mcap_overview
 from platform_sim import contract
-from platform_sim.node_main import close_nodes
-from platform_sim.stopping import stop_on_signals
+from platform_sim.node_main import STOP_POLL_S, close_nodes, spin_until_stopped
+from platform_sim.stopping import closing, stop_on_signals, stop_requested
 
 RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE,
                "best_effort": ReliabilityPolicy.BEST_EFFORT}
@@ -158,8 +158,11 @@ class BagPlayer(Node):
 
 
 def _spin_until(executor: SingleThreadedExecutor, deadline: float) -> None:
-    while (left := deadline - time.monotonic()) > 0:
-        executor.spin_once(timeout_sec=left)
+    """Spin until ``deadline`` or a stop signal (taken between two spins, as
+    node_main.spin_until_stopped says why)."""
+    with closing():
+        while (left := deadline - time.monotonic()) > 0 and not stop_requested():
+            executor.spin_once(timeout_sec=min(left, STOP_POLL_S))
 
 
 def play_at_rate(player: BagPlayer, executor: SingleThreadedExecutor, rate: float) -> None:
@@ -221,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.step:
             player.serve_steps()
             player.get_logger().info(f"{args.bag}: call {player.get_name()}/step to advance")
-            executor.spin()
+            spin_until_stopped(executor)
         else:
             play_at_rate(player, executor, args.rate)
             player.get_logger().info(f"{args.bag}: {player.steps_played} steps replayed")

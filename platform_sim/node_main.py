@@ -45,7 +45,7 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
         executor.add_node(node)
         per_step = getattr(node, "per_step_subscription", None)
         if per_step is None:
-            executor.spin()
+            spin_until_stopped(executor)
         else:
             spin_per_step(executor, [per_step])
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -67,6 +67,22 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
     return 0
 
 
+STOP_POLL_S = 0.1
+
+
+def spin_until_stopped(executor: Executor) -> None:
+    """``executor.spin()`` until a stop signal (taken within STOP_POLL_S, at a wake-up, then
+    raised as KeyboardInterrupt) or the context's shutdown.
+
+    Every spin here runs in a ``closing()`` section: a stop signal raised as KeyboardInterrupt
+    anywhere in rclpy's Python code (half-way through building a wait's timeout timer, say)
+    leaves native objects to be destroyed out of order, and a process that crashed so
+    (malloc(): unaligned tcache chunk) was seen once in a few hundred stops."""
+    with closing():
+        while executor.context.ok() and not stop_requested():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
+
+
 HOUSEKEEPING_S = 0.01
 IDLE_HOUSEKEEPING_S = 0.1  # after IDLE_AFTER_S without a message: an idle node costs ~1 %
 IDLE_AFTER_S = 1.0
@@ -80,7 +96,8 @@ def spin_per_step(executor: Executor, subscriptions: Sequence[Subscription],
     alone, and the executor's nodes' other entities (parameters, services, timers, /clock) in
     a pass every ``housekeeping_s`` while messages arrive, every IDLE_HOUSEKEEPING_S once
     none has for IDLE_AFTER_S, and whenever one of their timers is due; all in this thread,
-    until ``until()`` (checked after every wake-up) or the context shuts down
+    until ``until()`` (checked after every wake-up), a stop signal (as in
+    ``spin_until_stopped``: KeyboardInterrupt once out of rclpy) or the context's shutdown
     (ExternalShutdownException).
 
     rclpy's executor rebuilds its wait set over every entity of its nodes in Python at each
@@ -93,28 +110,29 @@ def spin_per_step(executor: Executor, subscriptions: Sequence[Subscription],
     handles = [subscription.handle for subscription in subscriptions]
     last_message = time.monotonic()
     next_pass = last_message + housekeeping_s
-    while not until():
-        if not context.ok():
-            raise ExternalShutdownException()
-        with ExitStack() as in_use:
-            wait_set.clear_entities()
-            for handle in handles:
-                in_use.enter_context(handle)
-                wait_set.add_subscription(handle)
-            wait_set.wait(max(0, round((next_pass - time.monotonic()) * 1e9)))
-            ready = wait_set.get_ready_entities("subscription")
-        for subscription, handle in zip(subscriptions, handles, strict=True):
-            if handle.pointer in ready:
-                for message in take_all(subscription):
-                    subscription.callback(message)
-                last_message = time.monotonic()
-        now = time.monotonic()
-        if now >= next_pass:
-            _serve_ready(executor)
-            idle = now - last_message > IDLE_AFTER_S
-            next_pass = now + max(SHORTEST_PASS_INTERVAL_S,
-                                  min(IDLE_HOUSEKEEPING_S if idle else housekeeping_s,
-                                      _next_timer_s(executor)))
+    with closing():
+        while not until() and not stop_requested():
+            if not context.ok():
+                raise ExternalShutdownException()
+            with ExitStack() as in_use:
+                wait_set.clear_entities()
+                for handle in handles:
+                    in_use.enter_context(handle)
+                    wait_set.add_subscription(handle)
+                wait_set.wait(max(0, round((next_pass - time.monotonic()) * 1e9)))
+                ready = wait_set.get_ready_entities("subscription")
+            for subscription, handle in zip(subscriptions, handles, strict=True):
+                if handle.pointer in ready:
+                    for message in take_all(subscription):
+                        subscription.callback(message)
+                    last_message = time.monotonic()
+            now = time.monotonic()
+            if now >= next_pass:
+                _serve_ready(executor)
+                idle = now - last_message > IDLE_AFTER_S
+                next_pass = now + max(SHORTEST_PASS_INTERVAL_S,
+                                      min(IDLE_HOUSEKEEPING_S if idle else housekeeping_s,
+                                          _next_timer_s(executor)))
 
 
 def _next_timer_s(executor: Executor) -> float:
