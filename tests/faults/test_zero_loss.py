@@ -1,6 +1,10 @@
-"""Zero loss at full rate: 100 000 lockstep steps, every one in the bag exactly once on every
+"""Zero loss at full rate: 120 000 lockstep steps, every one in the bag exactly once on every
 data topic, and the memory of every process flat (the recorder streams to disk as the plant
-steps, and lockstep bounds every DDS backlog to one step)."""
+steps, and lockstep bounds every DDS backlog to one step).
+
+Memory is read at 10 000 and 80 000 steps counted in the growing bag. Counting decodes the bag
+(seconds at 80 000 steps), so the loop is well past the count when it is read: with 100 000
+steps the run had once ended, its controller gone, before the second reading."""
 from pathlib import Path
 
 import pytest
@@ -13,7 +17,7 @@ from experiment_runner.testing import pids_mentioning
 
 pytestmark = pytest.mark.graph
 
-STEPS = 100_000
+STEPS = 120_000
 
 
 def rss_mb(pid: int) -> float:
@@ -23,7 +27,7 @@ def rss_mb(pid: int) -> float:
     raise AssertionError(f"no VmRSS for {pid}")
 
 
-def test_hundred_thousand_steps_all_recorded_once_with_flat_memory(tmp_path):
+def test_120_000_steps_all_recorded_once_with_flat_memory(tmp_path):
     runner = start_runner(tmp_path, "plant.fidelity=analytical", "trajectory.profile=cyclic",
                           "trajectory.cycles=40", f"trajectory.duration_s={STEPS / 1000}",
                           name="long")
@@ -33,6 +37,7 @@ def test_hundred_thousand_steps_all_recorded_once_with_flat_memory(tmp_path):
     early = {pid: rss_mb(pid) for pid in processes}
     wait_until(lambda: recorded_steps(tmp_path, "long") >= 80_000, 600, "80 000 steps", runner,
                poll_s=5.0)
+    assert runner.poll() is None, "the run ended before memory was read the second time"
     late = {pid: rss_mb(pid) for pid in processes}
     _, err = runner.communicate(timeout=600)
     assert runner.returncode == 0, err
