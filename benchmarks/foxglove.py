@@ -344,7 +344,7 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
         callbacks = dds_reader_us(e, work / f"fox_callbacks{r}", "callbacks")
         paired = {kind: paired_client_ratio(e, work / f"fox_paired_{kind}{r}", kind)
                   for kind in CLIENT_KINDS}
-        rows.append({"paired": paired,"without_us": without, "in_process_us": in_process,
+        rows.append({"paired": paired, "without_us": without, "in_process_us": in_process,
                      "standalone_us": standalone, "in_process_ratio": in_process / without,
                      "standalone_ratio": standalone / without,
                      "dds_reader_polled_ratio": polled / without,

@@ -57,9 +57,10 @@ def spin_node(factory: Callable[[], Node], name: str, args: list[str] | None = N
         print(f"{name}: invalid configuration: {exc}", file=sys.stderr, flush=True)
         return 2
     except RuntimeError:
-        # A stop signal's KeyboardInterrupt raised while rclpy converts a taken message
-        # (Python code called from C++) comes out as pybind11's RuntimeError("Unable to
-        # convert call argument ..."): that is the stop, not a failure.
+        # A stop signal's KeyboardInterrupt raised while rclpy converts a message (Python
+        # code called from C++) comes out as pybind11's RuntimeError("Unable to convert call
+        # argument ..."): that is the stop, not a failure. The spins take signals outside
+        # rclpy; this covers what runs before them (the node's construction).
         if not stop_requested():
             raise
     finally:
@@ -74,10 +75,11 @@ def spin_until_stopped(executor: Executor) -> None:
     """``executor.spin()`` until a stop signal (taken within STOP_POLL_S, at a wake-up, then
     raised as KeyboardInterrupt) or the context's shutdown.
 
-    Every spin here runs in a ``closing()`` section: a stop signal raised as KeyboardInterrupt
-    anywhere in rclpy's Python code (half-way through building a wait's timeout timer, say)
-    leaves native objects to be destroyed out of order, and a process that crashed so
-    (malloc(): unaligned tcache chunk) was seen once in a few hundred stops."""
+    Every spin here runs in a ``closing()`` section, so a stop signal never raises
+    KeyboardInterrupt inside rclpy's Python code (its executor's wait generator holding every
+    entity's handle, a message conversion called from C++): a hazard for its native objects.
+    Whether it caused the one crash seen at a stop (malloc(): unaligned tcache chunk, in the
+    player) is not known; it was not reproduced."""
     with closing():
         while executor.context.ok() and not stop_requested():
             executor.spin_once(timeout_sec=STOP_POLL_S)
