@@ -1,21 +1,22 @@
 """What a connected Foxglove client costs the recorded lockstep run, per step.
 
-Three runs per round, interleaved (the machine's speed drifts): the runner alone; the runner
+Each round, separate runs first, interleaved (the machine's speed drifts): the runner alone;
 with its in-process bridge (``--foxglove``, fed from the plant's tap) and one client subscribed
-to every channel; the runner with a standalone ``foxglove-bridge`` process (a best-effort DDS
-reader of the per-step topics) and one client. The client is a process of its own, as Foxglove
-would be. Ratios are each round's against its own run without a bridge; the medians are
-reported (goal: at most 1.10). A loaded host's speed drifts between runs by more than that,
-so each round also has one run with the in-process bridge where a client connects for a second,
-leaves for a second, and again (``paired_client_ratio``): each connected second's step time
-over the unconnected ones either side, for a client that decodes every frame in Python
-(``ProtocolClient``) and for one that only drains its socket (``DrainingClient``: the bridge's
-own cost to the host, as with a Foxglove on another machine). Two counter-experiments split
-the standalone bridge's cost:
-the run with only its DDS side (``benchmarks.dds_reader polled``: no server, no client), and
-with a plain rclpy subscriber woken per message instead. Beside them, the bridge's own work per
-step (the three relays the plant's tap makes) with and without a client: the part of the ratio
-the noise of a loaded host cannot hide.
+to every channel; with a standalone ``foxglove-bridge`` process (a best-effort DDS reader of
+the per-step topics while watched) and one client; with only that bridge's DDS side
+(``benchmarks.dds_reader``: no server, no client). The client is a process of its own, as
+Foxglove would be. Ratios are each round's against its own run without a bridge (goal: at
+most 1.10). A loaded host's speed drifts between runs by more than that, so each round then
+makes one run per bridge and client kind where the client connects for a second, leaves for
+a second, and again (``paired_client_ratio``): each connected second's step time over the
+unconnected ones either side. The kinds: ``decoding`` (``ProtocolClient``, which decodes
+every frame in Python, on every channel), ``draining`` (``DrainingClient``, which only drains
+its socket, on every channel: the bridge's own cost to the host, as with a Foxglove on another
+machine) and ``layout`` (a DrainingClient on the topics the shipped layout reads, as Foxglove
+with it). The standalone bridge reads a per-step topic from DDS only while a client watches
+it, so its pairs hold that reader's cost too. Beside them, the bridge's own work per step (the
+three relays the plant's tap makes) with and without a client: the part of the ratio the noise
+of a loaded host cannot hide.
 
 ``python -m benchmarks.foxglove --seconds 10 --rounds 3`` runs it alone; ``make bench`` runs it
 as part of benchmarks.run.
@@ -31,15 +32,17 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
 import numpy as np
-from ament_index_python.packages import get_package_prefix
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
 from experiment_runner.experiment import Experiment
 from experiment_runner.foxglove_bridge import PER_STEP_TOPICS, FoxgloveBridge, free_port
 from experiment_runner.foxglove_client import SUBPROTOCOLS
+from experiment_runner.foxglove_layout import layout_topics
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import DomainLease, graph_environment, with_own_prefix
 from platform_sim import contract, messages
@@ -76,29 +79,40 @@ def in_process_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
     return cost, int(received.strip() or 0)
 
 
-def standalone_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
+@contextlib.contextmanager
+def standalone_bridge(port: int, prefix: Sequence[str] = ()) -> Iterator[int]:
+    """A ``foxglove_bridge`` process serving ``port`` in a domain of its own, until the block
+    ends; yields that domain, for the run."""
     with DomainLease() as lease:
         domain = lease.domain_id
-    port = free_port()
     with_own_prefix(os.environ)
     executable = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner"
-    bridge = subprocess.Popen([str(executable / "foxglove_bridge"), "--port", str(port)],
+    bridge = subprocess.Popen([*prefix, str(executable / "foxglove_bridge"), "--port", str(port)],
                               env=graph_environment(domain))
-    client = _client(port)
     try:
-        cost = _run_us(e, work, domain_id=domain)
+        yield domain
     finally:
         _stop(bridge)
-        received = client.communicate(timeout=30)[0]
+
+
+def standalone_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
+    port = free_port()
+    client = None
+    try:
+        with standalone_bridge(port) as domain:
+            client = _client(port)
+            cost = _run_us(e, work, domain_id=domain)
+    finally:
+        received = client.communicate(timeout=30)[0] if client else ""  # ends with the server
     return cost, int(received.strip() or 0)
 
 
-def dds_reader_us(e: Experiment, work: Path, mode: str) -> float:
+def dds_reader_us(e: Experiment, work: Path) -> float:
     """The run with one more reader of the per-step topics and nothing else
     (benchmarks.dds_reader): the part of the standalone bridge's cost that is DDS's."""
     with DomainLease() as lease:
         domain = lease.domain_id
-    reader = subprocess.Popen([sys.executable, "-m", "benchmarks.dds_reader", mode],
+    reader = subprocess.Popen([sys.executable, "-m", "benchmarks.dds_reader"],
                               env=graph_environment(domain))
     try:
         time.sleep(2)  # up before the run, as the bridge is
@@ -108,7 +122,8 @@ def dds_reader_us(e: Experiment, work: Path, mode: str) -> float:
 
 
 WINDOW_S = 1.0
-CLIENT_KINDS = ("decoding", "draining")
+CLIENT_KINDS = ("decoding", "draining", "layout")
+BRIDGES = ("in_process", "standalone")
 EDGE_S = 0.1  # left out at both ends of a window: connecting, leaving, the 50 ms sampling
 
 
@@ -163,7 +178,8 @@ class DrainingClient:
         self._buffer = self._buffer[header + length:]
         return opcode, payload
 
-    def subscribe_all(self, timeout_s: float = 10.0) -> None:
+    def subscribe(self, topics: Collection[str] | None = None, timeout_s: float = 10.0) -> None:
+        """To the channels of ``topics`` (all channels if None) once they are advertised."""
         deadline = time.monotonic() + timeout_s
         channels: list[int] = []
         while not channels:
@@ -171,7 +187,8 @@ class DrainingClient:
                 raise TimeoutError("no channels advertised")
             opcode, payload = self._frame()
             if opcode == 0x1 and (message := json.loads(payload))["op"] == "advertise":
-                channels = [c["id"] for c in message["channels"]]
+                channels = [c["id"] for c in message["channels"]
+                            if topics is None or c["topic"] in topics]
         self._send(0x1, json.dumps({"op": "subscribe", "subscriptions": [
             {"id": k, "channelId": c} for k, c in enumerate(channels)]}).encode())
 
@@ -201,11 +218,19 @@ class DrainingClient:
         self.sock.close()
 
 
+def shipped_layout_topics() -> set[str]:
+    """What Foxglove with the installed layout (servo.json) subscribes to."""
+    layout = Path(get_package_share_directory("experiment_runner")) / "foxglove/servo.json"
+    return layout_topics(json.loads(layout.read_text()))
+
+
 def alternating_client(port: int, window_s: float, kind: str) -> dict:
-    """Connect (a ``decoding`` ProtocolClient or a ``draining`` DrainingClient), subscribe to
-    every channel and read for ``window_s``, leave for as long, and again, until the server
-    goes: the (connected, left) monotonic times of each stay. A stay that fails on a slow host
-    (a handshake or the advertisement late) is left out, and the next one tried."""
+    """Connect, subscribe and read for ``window_s``, leave for as long, and again, until the
+    server goes: the (connected, left) monotonic times of each stay. ``kind``: ``decoding``
+    (a ProtocolClient on every channel), ``draining`` (a DrainingClient on every channel) or
+    ``layout`` (a DrainingClient on the shipped layout's topics, as Foxglove with it). A stay
+    that fails on a slow host (a handshake or the advertisement late) is left out, and the
+    next one tried."""
     from websockets.exceptions import ConnectionClosed
 
     from experiment_runner.foxglove_client import ProtocolClient
@@ -233,7 +258,7 @@ def alternating_client(port: int, window_s: float, kind: str) -> dict:
                     client.pump(connected + window_s - time.monotonic())
                 received += sum(len(m) for m in client.messages.values())
             else:
-                client.subscribe_all()
+                client.subscribe(shipped_layout_topics() if kind == "layout" else None)
                 client.drain_until(connected + window_s)
                 received += client.bytes
             stays.append((connected, time.monotonic()))
@@ -246,25 +271,35 @@ def alternating_client(port: int, window_s: float, kind: str) -> dict:
         time.sleep(window_s)
 
 
-def paired_client_ratio(e: Experiment, work: Path, kind: str,
-                        window_s: float = WINDOW_S) -> dict:
-    """One recorded run with the in-process bridge, a client connected every other window:
-    each connected window's step time over the mean of the unconnected ones either side.
+def paired_client_ratio(e: Experiment, work: Path, kind: str, bridge: str = "in_process",
+                        window_s: float = WINDOW_S, bridge_prefix: Sequence[str] = ()) -> dict:
+    """One recorded run with a bridge (``in_process`` or a ``standalone`` process), a client
+    connected every other window: each connected window's step time over the mean of the
+    unconnected ones either side.
 
     Pairs a second apart in one run see the same host, where separate runs a minute apart
-    see its speed drift by up to 50 %. The bridge is there all along; what it costs with no
-    client is ``relay_per_step``'s ``no_client_us``."""
+    see its speed drift by up to 50 %. The bridge is there all along; what the in-process one
+    costs with no client is ``relay_per_step``'s ``no_client_us``; the standalone one reads
+    the per-step topics from DDS only while the client is connected, so its pairs hold that
+    reader's cost too. ``bridge_prefix``: a command the standalone bridge runs under (``chrt``,
+    ``nice``), for experiments."""
     port = free_port()
     samples: list[tuple[float, int]] = []
-    client = subprocess.Popen([sys.executable, "-m", "benchmarks.foxglove",
-                               "--alternating-client", str(port), str(window_s), kind],
-                              stdout=subprocess.PIPE, text=True)
-    try:
-        run_experiment(e, work, options=RunOptions(
-            show_progress=False, foxglove_port=port,
-            on_progress=lambda done: samples.append((time.monotonic(), done))))
-    finally:
-        reported = json.loads(client.communicate(timeout=60)[0] or '{"stays": []}')
+    options = {"foxglove_port": port} if bridge == "in_process" else {}
+    with contextlib.ExitStack() as stack:
+        if bridge == "standalone":
+            options["domain_id"] = stack.enter_context(standalone_bridge(port, bridge_prefix))
+        client = subprocess.Popen([sys.executable, "-m", "benchmarks.foxglove",
+                                   "--alternating-client", str(port), str(window_s), kind],
+                                  stdout=subprocess.PIPE, text=True)
+        try:
+            run_experiment(e, work, options=RunOptions(
+                show_progress=False, **options,
+                on_progress=lambda done: samples.append((time.monotonic(), done))))
+        finally:
+            if bridge == "standalone":
+                stack.close()  # the server goes: the client's loop ends
+            reported = json.loads(client.communicate(timeout=60)[0] or '{"stays": []}')
     stays = reported["stays"]
     times, steps = np.array(samples).T
 
@@ -322,9 +357,11 @@ def cpu_s() -> float:
 
 
 def bench(e: Experiment, work: Path, rounds: int) -> dict:
-    """The runner's cost per step without a bridge and with a client on either bridge: the
-    wall time of a step, and the CPU time all the run's processes spent per step (start-up
-    included), which a loaded host's scheduling does not blur as it blurs the wall time."""
+    """The runner's cost per step with a client on either bridge, each round: separate runs
+    without a bridge, with each bridge and a decoding client, and with the standalone
+    bridge's DDS side alone (the wall time of a step, and the CPU time all the run's processes
+    spent per step, start-up included, which a loaded host's scheduling blurs less); then the
+    paired measure for every bridge and client kind (``paired_client_ratio``)."""
     rows = []
 
     def measured(run, *args) -> tuple[float, float]:
@@ -334,21 +371,20 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
 
     for r in range(rounds):
         print(f"foxglove round {r + 1}/{rounds}: without, in-process, standalone bridge, DDS"
-              " readers ...", flush=True)
+              " reader, then paired runs ...", flush=True)
         without, without_cpu = measured(_run_us, e, work / f"fox_none{r}")
         (in_process, in_process_messages), in_process_cpu = measured(
             in_process_bridge_us, e, work / f"fox_in{r}")
         (standalone, standalone_messages), standalone_cpu = measured(
             standalone_bridge_us, e, work / f"fox_alone{r}")
-        polled = dds_reader_us(e, work / f"fox_polled{r}", "polled")
-        callbacks = dds_reader_us(e, work / f"fox_callbacks{r}", "callbacks")
-        paired = {kind: paired_client_ratio(e, work / f"fox_paired_{kind}{r}", kind)
-                  for kind in CLIENT_KINDS}
+        polled = dds_reader_us(e, work / f"fox_polled{r}")
+        paired = {f"{bridge}/{kind}": paired_client_ratio(
+            e, work / f"fox_paired_{bridge}_{kind}{r}", kind, bridge)
+            for bridge in BRIDGES for kind in CLIENT_KINDS}
         rows.append({"paired": paired, "without_us": without, "in_process_us": in_process,
                      "standalone_us": standalone, "in_process_ratio": in_process / without,
                      "standalone_ratio": standalone / without,
                      "dds_reader_polled_ratio": polled / without,
-                     "dds_reader_callbacks_ratio": callbacks / without,
                      "without_cpu_us": without_cpu, "in_process_cpu_us": in_process_cpu,
                      "standalone_cpu_us": standalone_cpu,
                      "in_process_cpu_ratio": in_process_cpu / without_cpu,
@@ -357,16 +393,20 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
                                          "standalone": standalone_messages}})
     medians = {key: float(np.median([row[key] for row in rows])) for key in (
         "without_us", "in_process_us", "standalone_us", "in_process_ratio", "standalone_ratio",
-        "dds_reader_polled_ratio", "dds_reader_callbacks_ratio", "without_cpu_us",
-        "in_process_cpu_us", "standalone_cpu_us", "in_process_cpu_ratio",
-        "standalone_cpu_ratio")}
-    paired = {}
-    for kind in CLIENT_KINDS:
-        ratios = [x for row in rows for x in row["paired"][kind]["ratios"]]
-        paired[kind] = {"pairs": len(ratios), "median": float(np.median(ratios)) if ratios
-                        else None, "range": [min(ratios), max(ratios)] if ratios else None}
+        "dds_reader_polled_ratio", "without_cpu_us", "in_process_cpu_us", "standalone_cpu_us",
+        "in_process_cpu_ratio", "standalone_cpu_ratio")}
     return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians,
-            "paired_client_ratio": paired}
+            "paired_client_ratio": pooled_pairs([row["paired"] for row in rows])}
+
+
+def pooled_pairs(runs: list[dict]) -> dict:
+    """Per bridge and client kind, the pairs of every round pooled: count, median, range."""
+    pooled = {}
+    for key in runs[0]:
+        ratios = [x for run in runs for x in run[key]["ratios"]]
+        pooled[key] = {"pairs": len(ratios), "median": float(np.median(ratios)) if ratios
+                       else None, "range": [min(ratios), max(ratios)] if ratios else None}
+    return pooled
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -374,10 +414,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--alternating-client", nargs=3, metavar=("PORT", "WINDOW_S", "KIND"),
-                   help="be paired_client_ratio's client (KIND: decoding or draining): print "
-                        "its stays as JSON")
+                   help="be paired_client_ratio's client (KIND: decoding, draining or "
+                        "layout): print its stays as JSON")
     p.add_argument("--paired-only", action="store_true",
-                   help="only the paired measure, once per round")
+                   help="only the paired measure, for every bridge and client kind, once "
+                        "per round")
     args = p.parse_args(argv)
     if args.alternating_client:
         port, window_s, kind = args.alternating_client
@@ -386,9 +427,11 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.run import experiment  # (benchmarks.run imports this module)
     with TemporaryDirectory() as tmp:
         if args.paired_only:
-            print(json.dumps([{kind: paired_client_ratio(experiment(args.seconds),
-                                                         Path(tmp) / f"{kind}{r}", kind)
-                               for kind in CLIENT_KINDS} for r in range(args.rounds)], indent=2))
+            e, work = experiment(args.seconds), Path(tmp)
+            runs = [{f"{bridge}/{kind}": paired_client_ratio(
+                e, work / f"{bridge}_{kind}{r}", kind, bridge)
+                for bridge in BRIDGES for kind in CLIENT_KINDS} for r in range(args.rounds)]
+            print(json.dumps({"rounds": runs, "pooled": pooled_pairs(runs)}, indent=2))
             return 0
         print(json.dumps(bench(experiment(args.seconds), Path(tmp), args.rounds), indent=2))
     return 0

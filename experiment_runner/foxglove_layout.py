@@ -10,7 +10,9 @@ layout samples the reference at each state's stamp and publishes the derived sig
 ``python -m experiment_runner.foxglove_layout ros/experiment_runner/foxglove/servo.json``.
 """
 import json
+import re
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import foxglove.layouts as fl
@@ -126,6 +128,31 @@ def servo_layout() -> fl.Layout:
 def layout_text() -> str:
     """The shipped file's text: the layout as JSON, indented to be read and diffed."""
     return json.dumps(json.loads(servo_layout().to_json()), indent=2) + "\n"
+
+
+def panels(node: dict) -> Iterator[dict]:
+    """Every panel of a layout's ``content`` tree (JSON, as Foxglove stores it)."""
+    if node.get("type") == "panel":
+        yield node
+    for child in node.get("items", []):
+        yield from panels(child["content"])
+
+
+def layout_topics(layout: dict) -> set[str]:
+    """The topics a layout (JSON) subscribes to on a connection: the topics of its panels'
+    message paths and topic settings, and its user scripts' inputs, less the scripts' outputs
+    (Foxglove computes those itself). What a client with this layout makes the bridge read."""
+    read, derived = set(), set()
+    for panel in panels(layout["content"]):
+        config = panel.get("config", {})
+        read.update(path["value"].partition(".")[0] for path in config.get("paths", []))
+        read.update(v for k, v in config.items() if k.startswith("topic") and isinstance(v, str))
+    for script in layout.get("userScripts", {}).values():
+        source = script["sourceCode"]
+        inputs = re.search(r"export const inputs = \[([^\]]*)\]", source)
+        read.update(re.findall(r'"([^"]+)"', inputs.group(1)) if inputs else ())
+        derived.update(re.findall(r'export const output = "([^"]+)"', source))
+    return read - derived
 
 
 def main(argv: list[str] | None = None) -> int:

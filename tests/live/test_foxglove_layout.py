@@ -7,17 +7,16 @@ from pathlib import Path
 from ament_index_python.packages import get_package_share_directory
 
 from experiment_runner.foxglove_bridge import CONTRACT_TOPICS, SERVICES
-from experiment_runner.foxglove_layout import SCRIPT_TOPIC, TRACKING_SCRIPT, layout_text
+from experiment_runner.foxglove_layout import (
+    SCRIPT_TOPIC,
+    TRACKING_SCRIPT,
+    layout_text,
+    layout_topics,
+    panels,
+)
 from platform_sim import contract
 
 SHIPPED = Path(__file__).parents[2] / "ros/experiment_runner/foxglove/servo.json"
-
-
-def panels(node: dict):
-    if node.get("type") == "panel":
-        yield node
-    for child in node.get("items", []):
-        yield from panels(child["content"])
 
 
 def test_the_installed_layout_is_the_shipped_one_and_what_the_builder_makes():
@@ -47,3 +46,12 @@ def test_every_panel_reads_a_topic_the_graph_has():
             assert panel["config"]["serviceName"] in SERVICES
     assert f'"{contract.TRAJECTORY_TOPIC}", "{contract.STATE_TOPIC}"' in TRACKING_SCRIPT
     assert contract.TRAJECTORY_TOPIC in CONTRACT_TOPICS
+
+
+def test_the_layout_reads_two_per_step_topics_and_not_its_scripts_output():
+    """What a Foxglove client with the shipped layout subscribes to (benchmark (g)'s ``layout``
+    client): the per-step state and command, not /clock; the script's output is Foxglove's."""
+    topics = layout_topics(json.loads(SHIPPED.read_text()))
+    assert topics == {contract.STATE_TOPIC, contract.COMMAND_TOPIC, contract.TRAJECTORY_TOPIC,
+                      contract.DIAGNOSTICS_TOPIC}, topics
+    assert topics <= CONTRACT_TOPICS.keys()
