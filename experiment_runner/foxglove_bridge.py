@@ -15,8 +15,10 @@ batches sent at least every 20 ms (``SEND_BATCH``). The server keeps at most ``-
 messages per client and drops the oldest when a client does not read, so a slow or stalled
 client never holds the loop up. The standalone bridge reads the per-step topics best effort,
 taking what its keep-last queues hold every 20 ms: a DDS writer never waits for a best effort
-reader, so the bridge cannot back-pressure the lockstep loop either; in the runner, the bridge
-takes the per-step bytes from the plant's tap (no DDS reader at all), as the recorder does.
+reader, so the bridge cannot back-pressure the lockstep loop either, and it reads them only
+while a client watches; it runs at the idle CPU priority (``--cpu-priority``), so it cannot
+take a core from the loop either. In the runner, the bridge takes the per-step bytes from the
+plant's tap (no DDS reader at all), as the recorder does.
 
 Live tuning: the protocol's parameters capability lists, gets and sets the ROS parameters of
 every node of the graph that serves them, named ``/<node>.<parameter>`` (``/pdf_controller.pk1v``),
@@ -29,6 +31,7 @@ accepts is on /parameter_events, which the runner records.
 import argparse
 import collections
 import contextlib
+import os
 import socket
 import sys
 import threading
@@ -504,6 +507,29 @@ def for_player(player, port: int) -> FoxgloveBridge:
     return bridge
 
 
+CPU_PRIORITIES = ("idle", "normal")
+
+
+def lower_cpu_priority() -> str:
+    """Run every thread of this process, and so every thread started later (DDS's, the
+    server's, ours), at Linux's SCHED_IDLE: on CPU time no other process wants. Call it before
+    rclpy.init.
+
+    The bridge observes a latency-bound loop: at the normal priority, a thread of the bridge
+    woken by a message can take the core the plant or the controller is about to wake on
+    (``make bench``'s row (g), standalone pairs). Returns the priority it runs at, and why,
+    for the start-up line.
+    """
+    try:
+        idle = os.SCHED_IDLE, os.sched_param(0)
+        for thread in os.listdir("/proc/self/task"):  # this one, and those imports started (BLAS)
+            with contextlib.suppress(ProcessLookupError):  # one that has ended
+                os.sched_setscheduler(int(thread), *idle)
+        return "idle (SCHED_IDLE)"
+    except (AttributeError, OSError) as exc:  # not Linux, or a sandbox that refuses it
+        return f"normal (SCHED_IDLE not available: {exc})"
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="foxglove-bridge", description=__doc__.split("\n")[0],
                                 epilog=__doc__.split("\n\n", 1)[1],
@@ -514,6 +540,11 @@ def parser() -> argparse.ArgumentParser:
                    help="other topics to relay (standard types, found on the graph)")
     p.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG,
                    help="messages kept per client before the oldest are dropped")
+    p.add_argument("--cpu-priority", choices=CPU_PRIORITIES, default="idle",
+                   help="idle (default): the bridge runs on CPU time the graph leaves over, so "
+                        "watching never slows the loop (a fully loaded host stalls the view "
+                        "instead, and the answers to Foxglove's requests); normal: as any "
+                        "process")
     return p
 
 
@@ -532,6 +563,7 @@ def main(argv: list[str] | None = None) -> int:
         print("foxglove-bridge: invalid arguments: --backlog must be positive, --port a port",
               file=sys.stderr)
         return 2
+    priority = lower_cpu_priority() if args.cpu_priority == "idle" else "normal"
     stop_on_signals()
     rclpy.init(args=argv)
     context = rclpy.get_default_context()
@@ -545,8 +577,8 @@ def main(argv: list[str] | None = None) -> int:
             probe.destroy_node()
         bridge = FoxgloveBridge(topics, args.port, args.host, context=context,
                                 subscriptions=topics, backlog=args.backlog)
-        print(f"foxglove-bridge: ws://{args.host}:{bridge.port}, {len(topics)} topics",
-              file=sys.stderr, flush=True)
+        print(f"foxglove-bridge: ws://{args.host}:{bridge.port}, {len(topics)} topics, CPU"
+              f" priority {priority}", file=sys.stderr, flush=True)
         while context.ok():  # until SIGINT or SIGTERM (rclpy's handlers shut it down)
             time.sleep(0.1)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:

@@ -211,6 +211,43 @@ def test_the_standalone_bridge_reads_a_per_step_topic_only_while_a_client_watche
     ros_graph.wait_for(lambda: readers() == idle, 10, "no reader once the client has left")
 
 
+def thread_policies(pid: int) -> dict[int, int]:
+    """The scheduling policy of every thread of a process, by thread id."""
+    policies = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            policies[int(tid)] = os.sched_getscheduler(int(tid))
+        except ProcessLookupError:  # a thread that ended meanwhile
+            pass
+    return policies
+
+
+@pytest.mark.graph
+def test_every_thread_of_the_standalone_bridge_runs_at_the_cpu_priority_asked(ros_graph):
+    """Idle by default, so that a bridge woken by the loop's messages never takes a core from
+    the loop; normal when asked. Every thread: DDS's and the WebSocket server's inherit it."""
+    expected = {"idle": os.SCHED_IDLE, "normal": os.SCHED_OTHER}
+    bridges = {}
+    for priority in expected:
+        port = free_port()
+        arguments = ["--port", str(port)] + (["--cpu-priority", priority]
+                                             if priority != "idle" else [])
+        bridges[priority] = (port, ros_graph.start(f"bridge_{priority}", "experiment_runner",
+                                                   "foxglove_bridge", arguments=arguments))
+    for priority, (port, process) in bridges.items():
+        client = ProtocolClient(port)  # the server's threads are up, and a DDS reader's
+        try:
+            client.wait_for(lambda c=client: contract.STATE_TOPIC in c.channels, 30, "channels")
+            client.subscribe(contract.STATE_TOPIC)
+            time.sleep(0.5)
+            policies = thread_policies(process.pid)
+        finally:
+            client.close()
+        assert len(policies) >= 6, policies  # Python's, rclpy's, DDS's, the server's
+        assert set(policies.values()) == {expected[priority]}, (priority, policies)
+        assert f"CPU priority {priority}" in process.log_path.read_text(), process.log_tail()
+
+
 def _reader(client: ProtocolClient, stop: threading.Event, leave_after: int | None) -> None:
     client.subscriptions = {topic: client.subscribe(topic) for topic in CONTRACT_TOPICS}
     states = client.subscriptions[contract.STATE_TOPIC]
