@@ -400,12 +400,15 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
 
 
 def pooled_pairs(runs: list[dict]) -> dict:
-    """Per bridge and client kind, the pairs of every round pooled: count, median, range."""
+    """Per bridge and client kind, the pairs of every round pooled: count, median, quartiles,
+    range (None where a slow host let no pair through)."""
     pooled = {}
     for key in runs[0]:
         ratios = [x for run in runs for x in run[key]["ratios"]]
         pooled[key] = {"pairs": len(ratios), "median": float(np.median(ratios)) if ratios
-                       else None, "range": [min(ratios), max(ratios)] if ratios else None}
+                       else None,
+                       "quartiles": np.percentile(ratios, [25, 75]).tolist() if ratios else None,
+                       "range": [min(ratios), max(ratios)] if ratios else None}
     return pooled
 
 
