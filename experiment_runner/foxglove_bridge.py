@@ -542,9 +542,9 @@ def parser() -> argparse.ArgumentParser:
                    help="messages kept per client before the oldest are dropped")
     p.add_argument("--cpu-priority", choices=CPU_PRIORITIES, default="idle",
                    help="idle (default): the bridge runs on CPU time the graph leaves over, so "
-                        "watching never slows the loop (a fully loaded host stalls the view "
-                        "instead, and the answers to Foxglove's requests); normal: as any "
-                        "process")
+                        "that it takes no core from the loop (on a fully loaded host the view "
+                        "stalls instead, and so do the answers to Foxglove's requests); "
+                        "normal: as any process")
     return p
 
 
