@@ -31,6 +31,7 @@ from experiment_runner.foxglove_bridge import (
     foxglove_parameter,
     free_port,
     log_time_function,
+    lower_cpu_priority,
     service_schema,
     split_parameter_name,
 )
@@ -77,6 +78,18 @@ def test_service_schemas_are_the_srv_halves():
     assert schema.request.schema.data.decode().startswith("bool data")
     assert schema.response.schema.data.decode().startswith("bool success")
     assert service_schema("std_srvs/srv/Trigger").request.schema.data == b""
+
+
+def test_a_refused_idle_priority_is_reported_and_the_bridge_runs_on(monkeypatch):
+    """Where SCHED_IDLE is refused (a sandbox, not Linux), the start-up line says the bridge
+    runs at the normal priority, and why; it is not a reason to stop."""
+    def refuse(pid, policy, param):
+        raise PermissionError(1, "Operation not permitted")
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    assert lower_cpu_priority() == ("normal (SCHED_IDLE not available: [Errno 1] Operation not"
+                                    " permitted)")
+    monkeypatch.delattr(os, "SCHED_IDLE")
+    assert lower_cpu_priority().startswith("normal (SCHED_IDLE not available: ")
 
 
 def test_log_times_are_the_bags_stamps_or_the_arrival():
