@@ -32,7 +32,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Collection, Iterator
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
@@ -80,14 +80,14 @@ def in_process_bridge_us(e: Experiment, work: Path) -> tuple[float, int]:
 
 
 @contextlib.contextmanager
-def standalone_bridge(port: int, prefix: Sequence[str] = ()) -> Iterator[int]:
+def standalone_bridge(port: int) -> Iterator[int]:
     """A ``foxglove_bridge`` process serving ``port`` in a domain of its own, until the block
     ends; yields that domain, for the run."""
     with DomainLease() as lease:
         domain = lease.domain_id
     with_own_prefix(os.environ)
     executable = Path(get_package_prefix("experiment_runner")) / "lib/experiment_runner"
-    bridge = subprocess.Popen([*prefix, str(executable / "foxglove_bridge"), "--port", str(port)],
+    bridge = subprocess.Popen([str(executable / "foxglove_bridge"), "--port", str(port)],
                               env=graph_environment(domain))
     try:
         yield domain
@@ -234,6 +234,7 @@ def alternating_client(port: int, window_s: float, kind: str) -> dict:
     from websockets.exceptions import ConnectionClosed
 
     from experiment_runner.foxglove_client import ProtocolClient
+    topics = shipped_layout_topics() if kind == "layout" else None  # None: every channel
     stays, received = [], 0
     up_by = time.monotonic() + 30.0  # for the runner's server to come up
     while True:
@@ -258,7 +259,7 @@ def alternating_client(port: int, window_s: float, kind: str) -> dict:
                     client.pump(connected + window_s - time.monotonic())
                 received += sum(len(m) for m in client.messages.values())
             else:
-                client.subscribe(shipped_layout_topics() if kind == "layout" else None)
+                client.subscribe(topics)
                 client.drain_until(connected + window_s)
                 received += client.bytes
             stays.append((connected, time.monotonic()))
@@ -272,7 +273,7 @@ def alternating_client(port: int, window_s: float, kind: str) -> dict:
 
 
 def paired_client_ratio(e: Experiment, work: Path, kind: str, bridge: str = "in_process",
-                        window_s: float = WINDOW_S, bridge_prefix: Sequence[str] = ()) -> dict:
+                        window_s: float = WINDOW_S) -> dict:
     """One recorded run with a bridge (``in_process`` or a ``standalone`` process), a client
     connected every other window: each connected window's step time over the mean of the
     unconnected ones either side.
@@ -281,14 +282,13 @@ def paired_client_ratio(e: Experiment, work: Path, kind: str, bridge: str = "in_
     see its speed drift by up to 50 %. The bridge is there all along; what the in-process one
     costs with no client is ``relay_per_step``'s ``no_client_us``; the standalone one reads
     the per-step topics from DDS only while the client is connected, so its pairs hold that
-    reader's cost too. ``bridge_prefix``: a command the standalone bridge runs under (``chrt``,
-    ``nice``), for experiments."""
+    reader's cost too."""
     port = free_port()
     samples: list[tuple[float, int]] = []
     options = {"foxglove_port": port} if bridge == "in_process" else {}
     with contextlib.ExitStack() as stack:
         if bridge == "standalone":
-            options["domain_id"] = stack.enter_context(standalone_bridge(port, bridge_prefix))
+            options["domain_id"] = stack.enter_context(standalone_bridge(port))
         client = subprocess.Popen([sys.executable, "-m", "benchmarks.foxglove",
                                    "--alternating-client", str(port), str(window_s), kind],
                                   stdout=subprocess.PIPE, text=True)
@@ -378,9 +378,7 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
         (standalone, standalone_messages), standalone_cpu = measured(
             standalone_bridge_us, e, work / f"fox_alone{r}")
         polled = dds_reader_us(e, work / f"fox_polled{r}")
-        paired = {f"{bridge}/{kind}": paired_client_ratio(
-            e, work / f"fox_paired_{bridge}_{kind}{r}", kind, bridge)
-            for bridge in BRIDGES for kind in CLIENT_KINDS}
+        paired = paired_round(e, work / f"fox_paired{r}")
         rows.append({"paired": paired, "without_us": without, "in_process_us": in_process,
                      "standalone_us": standalone, "in_process_ratio": in_process / without,
                      "standalone_ratio": standalone / without,
@@ -397,6 +395,12 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
         "in_process_cpu_ratio", "standalone_cpu_ratio")}
     return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians,
             "paired_client_ratio": pooled_pairs([row["paired"] for row in rows])}
+
+
+def paired_round(e: Experiment, work: Path) -> dict:
+    """``paired_client_ratio`` for every bridge and client kind, keyed ``bridge/kind``."""
+    return {f"{bridge}/{kind}": paired_client_ratio(e, work / f"{bridge}_{kind}", kind, bridge)
+            for bridge in BRIDGES for kind in CLIENT_KINDS}
 
 
 def pooled_pairs(runs: list[dict]) -> dict:
@@ -430,10 +434,8 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.run import experiment  # (benchmarks.run imports this module)
     with TemporaryDirectory() as tmp:
         if args.paired_only:
-            e, work = experiment(args.seconds), Path(tmp)
-            runs = [{f"{bridge}/{kind}": paired_client_ratio(
-                e, work / f"{bridge}_{kind}{r}", kind, bridge)
-                for bridge in BRIDGES for kind in CLIENT_KINDS} for r in range(args.rounds)]
+            e = experiment(args.seconds)
+            runs = [paired_round(e, Path(tmp) / f"round{r}") for r in range(args.rounds)]
             print(json.dumps({"rounds": runs, "pooled": pooled_pairs(runs)}, indent=2))
             return 0
         print(json.dumps(bench(experiment(args.seconds), Path(tmp), args.rounds), indent=2))
