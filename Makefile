@@ -8,9 +8,10 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-# Re-install when the project's metadata or its ament layout (copied into the venv: wrappers,
-# package.xml, launch files) changes; editable, so source edits need no re-install.
-$(STAMP): pyproject.toml $(shell find ros -type f)
+# Re-install when the project's metadata, its compiled kernels or its ament layout (copied into
+# the venv: wrappers, package.xml, launch files) changes; editable, so Python edits need no
+# re-install.
+$(STAMP): pyproject.toml hatch_build.py platform_sim/kernels.c $(shell find ros -type f)
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (Python 3.11 is required)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip

@@ -9,6 +9,9 @@ a disabled drive lets the platform coast, braked by its friction, and the states
 The plant node maps its services, watchdogs and /diagnostics onto this class; the in-process
 runner steps the same class, so alarms, e-stops and resets give the same numbers in both.
 """
+import numpy as np
+
+from platform_sim._kernels import saturation_due
 from platform_sim.contract import PlatformMeasurement
 from platform_sim.machine import NO_FORCE, EmulatedMachine, PlantFault
 
@@ -31,7 +34,7 @@ class Drives:
         self.machine = machine
         self.state = SERVO_ON
         self.cause = ""  # why the state is latched
-        self._saturated_steps = (0, 0)  # per motor: consecutive periods at the force limit
+        self.saturated = np.zeros(2, dtype=np.int64)  # per motor: periods in a row at the limit
         self.configure(saturation_alarm_s)
 
     def configure(self, saturation_alarm_s: float) -> None:
@@ -80,7 +83,7 @@ class Drives:
         if not self.latched:
             return True, "no alarm"
         cleared, self.state, self.cause = self.cause, SERVO_ON, ""
-        self._saturated_steps = (0, 0)
+        self.saturated[:] = 0
         return True, f"cleared: {cleared}"
 
     def advance(self, force_command_n) -> PlatformMeasurement:
@@ -103,15 +106,12 @@ class Drives:
         return measurement
 
     def _watch_saturation(self, measurement: PlatformMeasurement) -> None:
-        """Count the periods each motor ends at its limit (scalars: this runs every period)."""
+        """Count the periods each motor ends at its limit (``saturation_due``)."""
         limit_n = self.machine.drive.force_limit_n
-        at_limit_n = SATURATION_THRESHOLD * limit_n
         f1, f2 = measurement.applied_force_n.tolist()
-        n1, n2 = self._saturated_steps
-        n1 = n1 + 1 if abs(f1) >= at_limit_n else 0
-        n2 = n2 + 1 if abs(f2) >= at_limit_n else 0
-        self._saturated_steps = n1, n2
-        held = n1 if n1 >= n2 else n2
-        if held and held * self.machine.period_s >= self.saturation_alarm_s and not self.latched:
+        if saturation_due(f1, f2, SATURATION_THRESHOLD * limit_n, self.saturated,
+                          self.machine.period_s, float(self.saturation_alarm_s), self.latched):
+            n1, n2 = self.saturated.tolist()
+            held = n1 if n1 >= n2 else n2
             self.raise_alarm(f"force saturation: motor {1 if n1 >= n2 else 2} at its "
                              f"{limit_n:g} N limit for {held * self.machine.period_s:g} s")

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from platform_sim._kernels import STATUS, common_machine_period, measure, period_commands
 from platform_sim.contract import SCALE_1, SCALE_2, STATE_JOINTS, PlatformMeasurement, Y
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.disturbances import Disturbances
@@ -27,6 +28,17 @@ stick/slip events are located within their cell to rounding, whatever its length
 DISTURBANCE_SAMPLES_PER_CYCLE = 16
 """Disturbances are sampled at substep middles and held: at 16 samples per cycle of their
 highest frequency the held input's amplitude error, ``1 - sinc(pi f h)``, is below 0.7 %."""
+
+
+MEASURED, NON_FINITE, BEYOND_TRAVEL, UNCOMMON = (
+    STATUS[name] for name in ("measured", "non_finite", "beyond_travel", "uncommon"))
+"""What a period's kernels report: its measurement; a state that is not finite, or beyond the
+travel limit (the machine faults); a period the common case does not cover (nothing done).
+
+The kernels (platform_sim/kernels.c): ``measure`` takes the measurement of the state (the
+scales rounded half to even to the resolution); ``period_commands`` the forces acting before
+and after the period's switch and the clipped command; ``common_machine_period`` is ``advance``
+in the common case (no disturbance, the integrator's ``common_period``), all or nothing."""
 
 
 class PlantFault(RuntimeError):  # noqa: N818 (the contract's name)
@@ -80,10 +92,9 @@ class EmulatedMachine:
         self.substeps = substeps
         self.disturbances = disturbances
         self._substep_middles_s = (np.arange(substeps) + 0.5) * (self.period_s / substeps)
-        self._force_limit_n = drive.force_limit_n
-        self._resolution_m = drive.scale_resolution_m
-        self._travel_limit_m = platform.travel_limit_m
-        self._ones = np.ones(self.integrator.n_states)
+        self._force_limit_n = float(drive.force_limit_n)
+        self._resolution_m = float(drive.scale_resolution_m)
+        self._travel_limit_m = float(platform.travel_limit_m)
 
     def reconfigure(self, platform: PlatformParameters, drive: DriveParameters,
                     disturbances: Disturbances | None = None) -> None:
@@ -136,7 +147,7 @@ class EmulatedMachine:
         if abs(state[self.model.position_index("platform_y")]) > self._travel_limit_m:
             raise ValueError(f"platform_y: beyond the travel limit +-{self._travel_limit_m} m")
         self.integrator.reset(state)
-        self._sent_commands_n = (NO_FORCE, NO_FORCE)  # the last two, newest first
+        self._sent_commands_n = np.zeros((2, 2))  # the last two, newest first
         self._step_index = 0
         self._fault: str | None = None
         self._measurement = self._measure()
@@ -162,7 +173,7 @@ class EmulatedMachine:
         period) never acts, nor does anything after the drives come back.
         """
         if self._delay_periods:
-            self._sent_commands_n = (NO_FORCE, self._sent_commands_n[1])
+            self._sent_commands_n[0] = NO_FORCE
 
     def advance(self, force_command_n) -> PlatformMeasurement:
         """Apply the motor force commands (2,) in N for one period; the measurement at its end.
@@ -181,38 +192,77 @@ class EmulatedMachine:
             raise ValueError(f"force_command_n: must be finite, got {[f1, f2]}")
         if self._fault is not None:
             raise PlantFault(f"{self._fault}; reset the machine to continue")
-        limit = self._force_limit_n
-        clipped = (min(max(f1, -limit), limit), min(max(f2, -limit), limit))
-        disturbance = None
-        if self.disturbances is not None:
-            disturbance = self.disturbances.inputs(self._step_index * self.period_s
-                                                   + self._substep_middles_s)
-        last, before_last = self._sent_commands_n
-        if self._delay_periods == 0:
-            self.integrator.advance(last, clipped, disturbance)
-        else:
-            self.integrator.advance(before_last, last, disturbance)
-        self._sent_commands_n = (clipped, last)
+        arguments = (None if self.disturbances is not None
+                     else self.integrator.common_period_arguments())
+        delayed, out = self.delayed, np.empty(self.integrator.output.shape[0])
+        status = UNCOMMON if arguments is None else common_machine_period(
+            f1, f2, self._force_limit_n, self._sent_commands_n, delayed, *arguments,
+            *self.measure_limits, out)
+        if status == UNCOMMON:
+            disturbance = None
+            if self.disturbances is not None:
+                disturbance = self.disturbances.inputs(self._step_index * self.period_s
+                                                       + self._substep_middles_s)
+            commands = np.empty((3, 2))
+            period_commands(f1, f2, self._force_limit_n, self._sent_commands_n, delayed,
+                            commands)
+            self.integrator.advance_pieces(commands[0], commands[1], disturbance)
+            self._sent_commands_n[1] = self._sent_commands_n[0]
+            self._sent_commands_n[0] = commands[2]
+            status = measure(*self.measure_arguments, out)
         self._step_index += 1
-        self._measurement = self._measure()
+        self._measurement = self.measured(status, out)
         return self._measurement
 
-    def _measure(self) -> PlatformMeasurement:
-        """The measurement of the current state; faults on a non-finite or out-of-travel one."""
-        state = self.integrator.state
-        out = self.integrator.output @ state
-        travel = float(out[Y])
-        if not math.isfinite(float(state @ self._ones)):
+    @property
+    def delayed(self) -> bool:
+        """Whether a command acts from the next period on (a delay beyond one period)."""
+        return self._delay_periods > 0
+
+    @property
+    def sent_commands(self) -> np.ndarray:
+        """The last two clipped commands (2, 2), newest first (the array itself)."""
+        return self._sent_commands_n
+
+    @property
+    def measure_limits(self) -> tuple:
+        """``common_machine_period``'s last arguments before its output: the output matrix,
+        the travel limit and the scale resolution."""
+        return self.integrator.output, self._travel_limit_m, self._resolution_m
+
+    def advanced_to(self, step_index: int, measured: np.ndarray) -> PlatformMeasurement:
+        """After ``common_machine_period`` was run to ``step_index`` outside this class (the
+        in-process loop), with ``measured`` its last measurement: the machine's step and
+        measurement move there."""
+        half = measured.size // 2
+        self._step_index = step_index
+        self._measurement = PlatformMeasurement(
+            time_ns=step_index * self.period_ns, position=measured[:half].copy(),
+            velocity=measured[half:].copy(), applied_force_n=self.integrator.state[-2:].copy())
+        return self._measurement
+
+    @property
+    def measure_arguments(self) -> tuple:
+        """The arguments of ``measure`` before its output."""
+        integrator = self.integrator
+        return (integrator.output, integrator.work, integrator.n_states, self._travel_limit_m,
+                self._resolution_m)
+
+    def measured(self, status: int, out: np.ndarray) -> PlatformMeasurement:
+        """The measurement ``measure`` wrote into ``out`` at the current step, or PlantFault
+        for the fault it reported."""
+        if status == NON_FINITE:
             self._fault = f"non-finite plant state at step {self._step_index}"
-        elif abs(travel) > self._travel_limit_m:
-            self._fault = (f"travel y = {travel:.6g} m beyond the limit"
+        elif status == BEYOND_TRAVEL:
+            self._fault = (f"travel y = {float(out[Y]):.6g} m beyond the limit"
                            f" +-{self._travel_limit_m} m at step {self._step_index}")
         if self._fault is not None:
             raise PlantFault(self._fault)
-        position, velocity = out[:SCALE_2 + 1], out[SCALE_2 + 1:]
-        resolution = self._resolution_m
-        scale_1, scale_2 = position[SCALE_1:].tolist()
-        position[SCALE_1:] = (round(scale_1 / resolution) * resolution,
-                              round(scale_2 / resolution) * resolution)
-        return PlatformMeasurement(time_ns=self._step_index * self.period_ns, position=position,
-                                   velocity=velocity, applied_force_n=state[-2:].copy())
+        return PlatformMeasurement(time_ns=self._step_index * self.period_ns,
+                                   position=out[:SCALE_2 + 1], velocity=out[SCALE_2 + 1:],
+                                   applied_force_n=self.integrator.state[-2:].copy())
+
+    def _measure(self) -> PlatformMeasurement:
+        """The measurement of the current state; faults on a non-finite or out-of-travel one."""
+        out = np.empty(self.integrator.output.shape[0])
+        return self.measured(measure(*self.measure_arguments, out), out)

@@ -11,6 +11,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from platform_sim import contract
+from platform_sim._kernels import feedback_values
 
 FeedbackSource = Literal["true_state", "scales"]
 FEEDBACK_SOURCES: tuple[str, ...] = get_args(FeedbackSource)
@@ -75,7 +76,8 @@ class FeedbackEstimator:
     -----
     The estimator always remembers the last scale positions, whatever the source, so that
     ``source``, ``d1_m`` and ``d2_m`` may be changed between two periods without losing the
-    differencing state.
+    differencing state. That memory is ``previous`` (three floats); a law points it into its
+    own state vector, which its kernel updates.
     """
 
     def __init__(self, source: FeedbackSource, d1_m: float, d2_m: float, period_s: float):
@@ -83,7 +85,7 @@ class FeedbackEstimator:
             raise ValueError(f"period_s: must be > 0, got {period_s}")
         self.period_s = float(period_s)
         self.configure(source, d1_m, d2_m)
-        self._previous_scales: tuple[float, float] | None = None
+        self.previous = np.zeros(3)  # the last scale positions, and 1.0 once there are any
 
     def configure(self, source: FeedbackSource, d1_m: float, d2_m: float) -> None:
         """Change the source or the geometry; the differencing memory is kept."""
@@ -94,41 +96,29 @@ class FeedbackEstimator:
             raise ValueError(f"d1_m + d2_m must be > 0, got {d1_m} + {d2_m}")
         self.source, self.d1_m, self.d2_m = source, float(d1_m), float(d2_m)
 
+    @property
+    def kernel_constants(self) -> tuple[bool, float, float, float]:
+        """The first arguments of ``feedback_values``."""
+        return self.source == "scales", self.d1_m, self.d2_m, self.period_s
+
     def reset(self) -> None:
         """Forget the previous scale sample (the next velocity from the scales is zero)."""
-        self._previous_scales = None
+        self.previous[:] = 0.0
 
     def update(self, measurement: contract.PlatformMeasurement) -> Feedback:
         """The feedback for this period; ValueError on a malformed or non-finite measurement."""
         return Feedback(*self.update_values(measurement))
 
     def update_values(self, measurement: contract.PlatformMeasurement) -> tuple[float, ...]:
-        """``update`` as the tuple ``(y, v, xi, w, y1, v1, y2, v2)`` of Python floats.
-
-        The laws' per-period path: the same checks and the same arithmetic, in scalars (no
-        Feedback object, no numpy for 2-vectors).
-        """
-        position, velocity = _checked_lists(measurement)
-        scale_1, scale_2 = position[contract.SCALE_1], position[contract.SCALE_2]
-        previous, self._previous_scales = self._previous_scales, (scale_1, scale_2)
-        d1, d2 = self.d1_m, self.d2_m
-        if self.source == "true_state":
-            y, xi = position[contract.Y], position[contract.YAW]
-            v, w = velocity[contract.Y], velocity[contract.YAW]
-            return y, v, xi, w, y - d1 * xi, v - d1 * w, y + d2 * xi, v + d2 * w
-        if previous is None:
-            v1 = v2 = 0.0
-        else:
-            v1 = (scale_1 - previous[0]) / self.period_s
-            v2 = (scale_2 - previous[1]) / self.period_s
-        span = d1 + d2
-        y1, y2 = scale_1, scale_2
-        return ((d2 * y1 + d1 * y2) / span, (d2 * v1 + d1 * v2) / span,
-                (y2 - y1) / span, (v2 - v1) / span, y1, v1, y2, v2)
+        """``update`` as the tuple ``(y, v, xi, w, y1, v1, y2, v2)`` of floats, by the kernel
+        ``feedback_values`` (platform_sim/kernels.c), which the laws' kernels call too."""
+        out = np.empty(8)
+        feedback_values(*self.kernel_constants, *checked_arrays(measurement), self.previous, out)
+        return tuple(out.tolist())
 
 
-def _checked_lists(measurement: contract.PlatformMeasurement) -> tuple[list, list]:
-    """The measurement's position and velocity as lists of floats, after
+def checked_arrays(measurement: contract.PlatformMeasurement) -> tuple[np.ndarray, np.ndarray]:
+    """The measurement's position and velocity as contiguous float arrays, after
     ``check_measurement``'s checks (done in full only if the cheap ones fail)."""
     position, velocity = measurement.position, measurement.velocity
     force = measurement.applied_force_n
@@ -137,10 +127,9 @@ def _checked_lists(measurement: contract.PlatformMeasurement) -> tuple[list, lis
             and velocity.dtype == _FLOAT and force.dtype == _FLOAT
             and position.shape == _STATE_SHAPE and velocity.shape == _STATE_SHAPE
             and force.shape == _FORCE_SHAPE):
-        position, velocity = position.tolist(), velocity.tolist()
         # The sum is finite unless an entry is not (or it overflows: then the full check).
-        if isfinite(sum(position) + sum(velocity) + sum(force.tolist())):
-            return position, velocity
+        if isfinite(sum(position.tolist()) + sum(velocity.tolist()) + sum(force.tolist())):
+            return np.ascontiguousarray(position), np.ascontiguousarray(velocity)
     check_measurement(measurement)
-    return (np.asarray(measurement.position, dtype=float).tolist(),
-            np.asarray(measurement.velocity, dtype=float).tolist())
+    return (np.ascontiguousarray(measurement.position, dtype=float),
+            np.ascontiguousarray(measurement.velocity, dtype=float))

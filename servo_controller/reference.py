@@ -3,13 +3,13 @@
 The trajectory arrives as samples (``/experiment/trajectory``); a law asks for the reference at
 the stamp of each state message, which need not fall on a sample.
 """
-from bisect import bisect_right
 from dataclasses import dataclass
 from math import isfinite
 
 import numpy as np
 
 from platform_sim import contract
+from platform_sim._kernels import sample_reference
 
 _REFERENCE_SIZE = len(contract.REFERENCE_JOINTS)
 _NS_PER_S = 1e9
@@ -120,18 +120,13 @@ class SampledTrajectory:
         self.position = samples["position"]
         self.velocity = samples["velocity"]
         self.acceleration = samples["acceleration"]
-        # What sample() reads, as Python ints and floats (scalar arithmetic on 2-vectors is
-        # several times cheaper than numpy's): taken here, so the samples are those given.
-        self._times = self.time_ns.tolist()
-        self._rows = np.hstack([self.position, self.velocity, self.acceleration]).tolist()
+        # What sample() reads: taken here, so the samples are those given.
+        self.table = np.hstack([self.position, self.velocity, self.acceleration])
 
     @property
     def duration_ns(self) -> int:
         """Time from the first to the last sample (ns)."""
         return int(self.time_ns[-1] - self.time_ns[0])
-
-    def _sample_at(self, k: int) -> ReferenceSample:
-        return ReferenceSample._from_values(self._rows[k])
 
     def sample(self, time_ns: int) -> ReferenceSample:
         """The reference at ``time_ns`` (ns, same clock as ``self.time_ns``).
@@ -144,31 +139,8 @@ class SampledTrajectory:
             h00 = 2s^3 - 3s^2 + 1, h10 = s^3 - 2s^2 + s, h01 = -2s^3 + 3s^2, h11 = s^3 - s^2
             r'(s) = dr/ds / h,   r'' = (1 - s) a_k + s a_{k+1}
 
-        Evaluated per joint in Python floats, in the order of operations of the elementwise
-        numpy expressions it replaced, so the values are the same to the bit.
+        by ``sample_reference``, which the in-process loop calls too.
         """
-        time_ns = int(time_ns)
-        times = self._times
-        k = bisect_right(times, time_ns) - 1
-        if k < 0:
-            return self._sample_at(0)
-        if k >= len(times) - 1:
-            return self._sample_at(len(times) - 1)
-        step_ns = times[k + 1] - times[k]
-        s = (time_ns - times[k]) / step_ns
-        h = step_ns / _NS_PER_S
-        p0y, p0x, v0y, v0x, a0y, a0x = self._rows[k]
-        p1y, p1x, v1y, v1x, a1y, a1x = self._rows[k + 1]
-        s2, s3 = s**2, s**3
-        h00, h10 = 2 * s3 - 3 * s2 + 1, h * (s3 - 2 * s2 + s)
-        h01, h11 = -2 * s3 + 3 * s2, h * (s3 - s2)
-        d00, d10, d11 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, 3 * s2 - 2 * s
-        rest = 1.0 - s
-        return ReferenceSample._from_values([
-            h00 * p0y + h10 * v0y + h01 * p1y + h11 * v1y,
-            h00 * p0x + h10 * v0x + h01 * p1x + h11 * v1x,
-            d00 * (p0y - p1y) / h + d10 * v0y + d11 * v1y,
-            d00 * (p0x - p1x) / h + d10 * v0x + d11 * v1x,
-            rest * a0y + s * a1y,
-            rest * a0x + s * a1x,
-        ])
+        out = np.empty(3 * _REFERENCE_SIZE)
+        sample_reference(self.time_ns, self.table, int(time_ns), out)
+        return ReferenceSample._from_values(out.tolist())

@@ -26,6 +26,11 @@ A period is cut into ``substeps`` equal substeps, and the one containing the com
 ``switch_s`` (the computation delay's part within the period) is cut there, so that within
 each piece the command is constant. The substep
 length only bounds the cells and how finely held disturbances are sampled.
+
+The common case, a pattern that holds through all of a period's pieces, is the compiled kernel
+``common_period`` (platform_sim/kernels.c): one map per piece and its checks, all or nothing.
+Every map is applied by the kernel ``apply_map`` (rows summed in column order), so a period
+gives the same bits whichever path takes it.
 """
 import contextlib
 import ctypes
@@ -37,6 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy
 import scipy.linalg
+
+from platform_sim._kernels import apply_map, common_cells, common_period
 
 
 def _openblas_thread_setters() -> list:
@@ -332,6 +339,7 @@ class Pattern:
     series: np.ndarray | None = None
     series_magnitude: np.ndarray | None = None  # |series|: the coefficients' rounding
     radius: float = 0.0
+    period_maps: np.ndarray | None = None  # the map over all cells of each piece, stacked
 
 
 class PiecewiseExactIntegrator:
@@ -410,8 +418,12 @@ class PiecewiseExactIntegrator:
         free = self._observation(a, self._inputs)
         self._free = [self._maps(a, self._inputs, free, cell, cells) for cell in self._cell_s]
         self._patterns: dict[bytes, Pattern] = {}
+        self._new_command = np.array([new for _, new, _ in self.pieces])
+        self._free_period = self._period_maps(self._free)
         self.output = np.hstack([plant.output, np.zeros((plant.output.shape[0], 2))])
         self.work = np.zeros(self.n_work)
+        self._observed = np.zeros(self._series_width - n)
+        self._no_signs = np.zeros(0, dtype=bool)  # a friction-free plant's pattern
         self.reset(np.zeros(n))
 
     def _observation(self, a: np.ndarray, inputs: np.ndarray,
@@ -454,6 +466,16 @@ class PiecewiseExactIntegrator:
             step = one_step[:, :n] @ step
             step[:, n:] += one_step[:, n:]
         return maps
+
+    def _period_maps(self, maps: list[list[np.ndarray]]) -> np.ndarray:
+        """Each piece's map over all its cells, stacked in the period's order."""
+        return np.stack([maps[index][self.cells - 1] for index in self._piece_length_index])
+
+    def _apply(self, matrix: np.ndarray) -> np.ndarray:
+        """``matrix @ self.work`` by ``apply_map``."""
+        out = np.empty(matrix.shape[0])
+        apply_map(matrix, self.work, out)
+        return out
 
     def _pattern(self, key: bytes, stuck: np.ndarray, signs: np.ndarray) -> Pattern:
         """The maps of one pattern, cached; signs: ``observed[:n_signed] > 0``."""
@@ -519,6 +541,7 @@ class PiecewiseExactIntegrator:
                     clearances.append(np.vstack([value - reach * rate, value + reach * rate]))
                 pattern.maps.append([np.vstack([m] + clearances[:k + 2])
                                      for k, m in enumerate(length_maps)])
+            pattern.period_maps = self._period_maps(pattern.maps)
         return pattern
 
     @property
@@ -533,7 +556,7 @@ class PiecewiseExactIntegrator:
         self.work[:] = 0.0
         self.work[-1] = 1.0
         self.work[:n] = state
-        self._observed = self._observation(self._a, self._inputs) @ self.work
+        self._observed[:] = self._apply(self._observation(self._a, self._inputs))
         self._set_stuck(list(stuck) if stuck is not None else
                         [s == 0.0 for s in self._observed[:self.n_sliding].tolist()])
 
@@ -541,6 +564,13 @@ class PiecewiseExactIntegrator:
                 disturbance_per_substep: np.ndarray | None) -> None:
         """One control period: the commands (2,) acting before and from ``switch_s``,
         disturbances (substeps, nd) or None."""
+        if disturbance_per_substep is None and self._common_period(before_switch, after_switch):
+            return
+        self.advance_pieces(before_switch, after_switch, disturbance_per_substep)
+
+    def advance_pieces(self, before_switch: np.ndarray, after_switch: np.ndarray,
+                       disturbance_per_substep: np.ndarray | None) -> None:
+        """``advance`` piece by piece, through whatever events the period holds."""
         w, first = self.work, self._command.start
         for (_, new_command, j), length_index in zip(self.pieces, self._piece_length_index,
                                                      strict=True):
@@ -549,14 +579,35 @@ class PiecewiseExactIntegrator:
                 w[self._disturbance] = disturbance_per_substep[j]
             self._advance_piece(length_index)
 
+    def common_period_arguments(self) -> tuple | None:
+        """The arguments of ``common_period`` after the two commands (before and after the
+        switch), for the current pattern; None where it does not apply (the pattern is to be
+        found from the state first)."""
+        if not self.friction_active:
+            maps, relevant, signs = self._free_period, self._no_signs, self._no_signs
+        elif self._current is None:
+            return None
+        else:
+            maps, relevant, signs = (self._current[2].period_maps, self._stuck_set[2],
+                                     self._current[1])
+        return (maps, self._new_command, self.work, self._command.start, self.n_states,
+                self.friction_active, relevant, signs, self._series_width, self._observed)
+
+    def _common_period(self, before_switch, after_switch) -> bool:
+        """The period by ``common_period`` (no disturbance); False: nothing done."""
+        arguments = self.common_period_arguments()
+        return arguments is not None and common_period(
+            np.asarray(before_switch, dtype=float), np.asarray(after_switch, dtype=float),
+            *arguments)
+
     def _commit(self, z: np.ndarray) -> None:
         n = self.n_states
-        self.work[:n], self._observed = z[:n], z[n:self._series_width]
+        self.work[:n], self._observed[:] = z[:n], z[n:self._series_width]
 
     def _advance_piece(self, length_index: int) -> None:
         remaining = self.cells
         if not self.friction_active:
-            self._commit(self._free[length_index][remaining - 1] @ self.work)
+            self._commit(self._apply(self._free[length_index][remaining - 1]))
             return
         while remaining > 0:
             remaining -= self._advance_exact(length_index, remaining)
@@ -578,12 +629,12 @@ class PiecewiseExactIntegrator:
             self._current = body, signs, self._mapped(self._pattern(prefix + body, stuck, signs))
         body, signs, pattern = self._current
         maps = pattern.maps[length_index]
-        z = maps[remaining - 1] @ w
+        z = np.empty(maps[remaining - 1].shape[0])
+        if common_cells(maps[remaining - 1], w, n, relevant, signs, self._series_width, z):
+            self._commit(z)
+            return remaining
         end_signs = (z[n:n + n_signed] > 0.0) & relevant
         if end_signs.tobytes() == body:
-            if np.minimum.reduce(z[self._series_width:]) > 0.0:  # the common case, inlined
-                self._commit(z)
-                return remaining
             return self._commit_checked(length_index, remaining, z)
         self._current = None
         changed = (end_signs != signs).nonzero()[0]  # np.flatnonzero, without its wrappers
@@ -592,13 +643,13 @@ class PiecewiseExactIntegrator:
         fraction = np.where(crossing, start / np.where(crossing, start - end, 1.0), 0.0)
         taken = int(float(np.minimum.reduce(fraction)) * remaining)  # np.min
         while taken > 0:
-            z = maps[taken - 1] @ w
+            z = self._apply(maps[taken - 1])
             if ((z[n:n + n_signed] > 0.0) & relevant).tobytes() == body:
                 self._current = body, signs, pattern
                 return self._commit_checked(length_index, taken, z)
             taken //= 2
         self._current = body, signs, pattern
-        z = maps[0] @ w
+        z = self._apply(maps[0])
         end_signs = (z[n:n + n_signed] > 0.0) & relevant
         contact_change = end_signs != signs
         changes = contact_change.tolist()  # any() of a short list is cheaper in Python
@@ -631,7 +682,7 @@ class PiecewiseExactIntegrator:
             return cells
         first = int(unsafe[0])
         if first:
-            self._commit(self._current[2].maps[length_index][first - 1] @ self.work)
+            self._commit(self._apply(self._current[2].maps[length_index][first - 1]))
             return first
         self._advance_events(self._cell_s[length_index])
         return 1
@@ -739,7 +790,7 @@ class PiecewiseExactIntegrator:
             new_signs = np.array(positive + [False] * (2 * ns)) & relevant | slack_positive
             body = new_signs.tobytes()
             pattern = self._pattern(prefix + body, stuck_array, new_signs)
-            observed = pattern.observation @ self.work
+            observed = self._apply(pattern.observation)
             slacks = observed[ns + nl:ns + nl + 2 * ns].tolist()
             overloaded = min((slacks[i], i) for i in range(2 * ns) if stuck[i % ns]) \
                 if any(stuck) else (0.0, 0)
@@ -748,7 +799,7 @@ class PiecewiseExactIntegrator:
             stuck[overloaded[1] % ns] = False
             positive[overloaded[1] % ns] = overloaded[1] >= ns
         self.stuck, self._stuck_set = stuck, self._stuck_sets[tuple(stuck)]
-        self._current, self._observed = (body, new_signs, self._mapped(pattern)), observed
+        self._current, self._observed[:] = (body, new_signs, self._mapped(pattern)), observed
 
     def _come_to_rest(self, contact: int) -> None:
         """A contact that stops is at rest exactly: the located root leaves its sliding velocity

@@ -8,6 +8,7 @@ command through ``ServoAlarms.command``, so an alarm stops the motion at the sam
 import numpy as np
 
 from platform_sim import contract
+from platform_sim._kernels import alarm_due
 from platform_sim.contract import PlatformMeasurement
 from servo_controller.reference import ReferenceSample
 
@@ -25,7 +26,7 @@ class ServoAlarms:
         if not following_error_limit_m >= 0.0:
             raise ValueError(f"following_error_limit_m: must be >= 0, got "
                              f"{following_error_limit_m}")
-        self.following_error_limit_m = following_error_limit_m
+        self.following_error_limit_m = float(following_error_limit_m)
 
     def command(self, law, measurement: PlatformMeasurement, reference: ReferenceSample):
         """``law.compute(measurement, reference)``, or zero force (2,) once an alarm latched.
@@ -36,9 +37,8 @@ class ServoAlarms:
         forces = law.compute(measurement, reference)
         if self.alarm:
             return np.zeros(2)
-        limit = self.following_error_limit_m
-        if (limit and abs(reference.position[0] - measurement.position[contract.Y]) > limit
-                or getattr(law, "alarms", None)):
+        if alarm_due(self.following_error_limit_m, float(reference.position[0]),
+                     float(measurement.position[contract.Y]), bool(getattr(law, "alarms", None))):
             self._latch(law, measurement, reference)
             return np.zeros(2)
         return forces

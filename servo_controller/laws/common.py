@@ -3,7 +3,11 @@ from math import isfinite
 
 import numpy as np
 
+from platform_sim._kernels import STATUS
 from servo_controller.reference import ReferenceSample
+
+FORCES, NON_FINITE_FORCE = STATUS["forces"], STATUS["non_finite_force"]
+"""What a law's kernel reports: its forces, or forces that are not finite (the law raises)."""
 
 
 def check_reference(reference: ReferenceSample) -> None:
@@ -18,39 +22,20 @@ def check_reference(reference: ReferenceSample) -> None:
             raise ValueError(f"reference.{name}: must be finite")
 
 
-def reference_values(reference: ReferenceSample) -> tuple[list, list, list]:
-    """``check_reference``, then the position, velocity and acceleration as lists of floats.
+def reference_array(reference: ReferenceSample) -> np.ndarray:
+    """``check_reference``, then ``[r_y, r_xi, v_y, v_xi, a_y, a_xi]``, a law kernel's input.
 
     The per-period path of the laws: one ``isfinite`` of the sum (finite unless an entry is not,
     or the sum overflows; only then the full check, which raises naming the array).
     """
     if not isinstance(reference, ReferenceSample):
         raise ValueError(f"reference: need a ReferenceSample, got {type(reference).__name__}")
-    position = reference.position.tolist()
-    velocity = reference.velocity.tolist()
-    acceleration = reference.acceleration.tolist()
-    if not isfinite(sum(position) + sum(velocity) + sum(acceleration)):
+    values = np.concatenate((reference.position, reference.velocity, reference.acceleration))
+    if values.shape != (6,):
+        raise ValueError(f"reference: need three arrays of shape (2,), got {values.size} values")
+    if not isfinite(sum(values.tolist())):
         check_reference(reference)
-    return position, velocity, acceleration
-
-
-def check_finite_forces(forces: np.ndarray) -> np.ndarray:
-    """``forces`` (2,) if finite; a law never returns NaN or inf, it raises ValueError."""
-    if not np.all(np.isfinite(forces)):
-        raise ValueError(f"control law produced a non-finite force {forces}")
-    return forces
-
-
-def check_finite_pair(force_1: float, force_2: float) -> None:
-    """``check_finite_forces`` for two Python floats."""
-    if not (isfinite(force_1) and isfinite(force_2)):
-        raise ValueError(f"control law produced a non-finite force {np.array([force_1, force_2])}")
-
-
-def clip(value: float, low: float, high: float) -> float:
-    """``np.clip`` of one float, to the bit: NaN passes, a tie keeps ``value`` (signed zeros)."""
-    value = low if value < low else value
-    return high if value > high else value
+    return values.astype(float, copy=False)
 
 
 def design_warning(is_stable: bool, allow_unstable: bool, problem: str) -> str | None:

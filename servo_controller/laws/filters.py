@@ -7,6 +7,8 @@ at the cutoff (low-pass) or at the centre (notch) is exactly the prototype's the
 import numpy as np
 from scipy import signal
 
+from platform_sim._kernels import filter_step
+
 
 def _check_below_nyquist(name: str, frequency_hz: float, period_s: float) -> None:
     if not 0.0 < frequency_hz < 0.5 / period_s:
@@ -62,6 +64,7 @@ def discrete_notch(centre_hz: float, q: float, depth_db: float,
 IDENTITY = (np.array([1.0]), np.array([1.0]))
 
 
+
 class DiscreteFilter:
     """``b(z)/a(z)`` applied to each of ``channels`` signals (one per motor), transposed DF II.
 
@@ -75,14 +78,12 @@ class DiscreteFilter:
 
     Notes
     -----
-    The state and the coefficients the per-sample step uses are Python floats: for a
-    biquad on two channels that is several times cheaper than numpy, with the same values
-    (each elementwise product and sum is the one IEEE operation it was in numpy).
+    Each sample is ``filter_step``'s, which the in-process loop calls too.
     """
 
     def __init__(self, b, a, channels: int = 2):
         self.channels = channels
-        self._last_output = [0.0] * channels
+        self.last_output = np.zeros(channels)
         self._set(b, a)
         self.reset()
 
@@ -93,25 +94,20 @@ class DiscreteFilter:
         order = max(b.size, a.size) - 1
         self.b = np.pad(b, (0, order + 1 - b.size)) / a[0]
         self.a = np.pad(a, (0, order + 1 - a.size)) / a[0]
-        self._b_values, self._a_values = self.b.tolist(), self.a.tolist()
 
     @property
     def order(self) -> int:
         return self.b.size - 1
 
     @property
-    def _state(self) -> np.ndarray:
-        """The transposed-DF-II state (order, channels)."""
-        return np.array(self._rows, dtype=float).reshape(self.order, self.channels)
-
-    @_state.setter
-    def _state(self, state: np.ndarray) -> None:
-        self._rows = np.asarray(state, dtype=float).reshape(self.order, self.channels).tolist()
+    def kernel_arguments(self) -> tuple[np.ndarray, ...]:
+        """The first arguments of ``filter_step``: coefficients, state, last output."""
+        return self.b, self.a, self.state, self.last_output
 
     def reset(self) -> None:
         """Zero the state (a filter at rest with zero input)."""
-        self._rows = [[0.0] * self.channels for _ in range(self.order)]
-        self._last_output = [0.0] * self.channels
+        self.state = np.zeros((self.order, self.channels))  # transposed DF II
+        self.last_output[:] = 0.0
 
     def set_coefficients(self, b, a) -> None:
         """New coefficients between two samples, continuing from the last output.
@@ -125,34 +121,16 @@ class DiscreteFilter:
         if np.array_equal(old_b, self.b) and np.array_equal(old_a, self.a):
             return
         dc_gain = self.b.sum() / self.a.sum() if self.a.sum() != 0.0 else 0.0
-        last_output = np.array(self._last_output, dtype=float)
+        last_output = self.last_output
         steady_input = last_output / dc_gain if dc_gain != 0.0 else np.zeros(self.channels)
         steady_output = dc_gain * steady_input
         # In steady state s_i = sum_{j > i} (b_j x - a_j y).
         tail_b = np.cumsum(self.b[:0:-1])[::-1]
         tail_a = np.cumsum(self.a[:0:-1])[::-1]
-        self._state = np.outer(tail_b, steady_input) - np.outer(tail_a, steady_output)
+        self.state = np.outer(tail_b, steady_input) - np.outer(tail_a, steady_output)
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample of each channel (``x`` shape (channels,))."""
-        return np.array(self.step_values(np.asarray(x, dtype=float).tolist()), dtype=float)
-
-    def step_values(self, x: list) -> list:
-        """``step`` on a list of floats (one per channel), returning a list."""
-        b = self._b_values
-        rows = self._rows
-        b0 = b[0]
-        if not rows:
-            y = [b0 * value for value in x]
-        else:
-            a = self._a_values
-            y = [b0 * value + state for value, state in zip(x, rows[0], strict=True)]
-            order = len(rows)
-            # s_i <- s_{i+1} + b_{i+1} x - a_{i+1} y (s_order = 0), as numpy did it.
-            self._rows = [
-                [(following + b[i + 1] * value) - a[i + 1] * output
-                 for following, value, output in zip(
-                     rows[i + 1] if i + 1 < order else [0.0] * len(x), x, y, strict=True)]
-                for i in range(order)]
-        self._last_output = y
+        y = np.empty(self.channels)
+        filter_step(*self.kernel_arguments, np.ascontiguousarray(x, dtype=float), y)
         return y

@@ -41,17 +41,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
+from platform_sim._kernels import PDF_CONSTANTS, PDF_STATE, STATUS, pdf_step
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
-from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
-from servo_controller.laws.common import (
-    check_finite_pair,
-    clip,
-    design_warning,
-    reference_values,
-)
-from servo_controller.laws.excitation import Excitation, ExcitationSignal
+from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator, checked_arrays
+from servo_controller.laws.common import FORCES, design_warning, reference_array
+from servo_controller.laws.excitation import INJECTION_POINTS, Excitation, ExcitationSignal
 from servo_controller.laws.filters import (
     IDENTITY,
     DiscreteFilter,
@@ -277,6 +273,43 @@ def linear_closed_loop_poles(params: PdfParameters, platform: PlatformParameters
     return linear_closed_loop(params, platform).poles
 
 
+# The servo's per-period state (``PdfServo.state``; its layout is the kernel's): velocity-loop
+# integrators z_i, held velocity commands Vcmd_i, move-command velocities dr_i / T_p, the last
+# position-loop reference r_i (valid once HAS_PREVIOUS is 1), the velocity-loop tick, the sync
+# error and its alarm (1), and the feedback estimator's memory (three values).
+Z, VELOCITY_COMMAND, SYNC_ERROR, SYNC_ALARM, FEEDBACK_MEMORY, STATE_SIZE = (
+    PDF_STATE[name] for name in ("integrator", "velocity_command", "sync_error", "sync_alarm",
+                                 "feedback", "size"))
+NO_INJECTION = -1.0
+INJECTION_CODES = {point: STATUS[f"{point.removesuffix('_command')}_injection"]
+                   for point in INJECTION_POINTS}
+"""The kernel's code of each injection point of an excitation (NO_INJECTION: none)."""
+
+
+def pdf_constants(params: PdfParameters, period_s: float, geometry: np.ndarray,
+                  masses_kg: np.ndarray, feedback: FeedbackEstimator) -> np.ndarray:
+    """What ``pdf_step`` needs per period, evaluated once (``PDF_CONSTANTS``' layout)."""
+    g = params.velocity_gain_scale
+    values = {
+        "ratio": params.position_loop_ratio, "gain_scale": g, "pk1v": params.pk1v,
+        "pk2v": params.pk2v,
+        "bound": params.integrator_limit_n / (g * params.pk1v) if params.pk1v > 0.0 else 0.0,
+        "acceleration_gain": params.acceleration_feedforward * masses_kg,
+        "velocity_share": params.velocity_loop_feedforward, "limit": params.force_limit_n,
+        "injection": (INJECTION_CODES[params.excitation.injection]
+                      if params.excitation.is_active else NO_INJECTION),
+        "period": period_s, "kpos": params.position_gain_per_s,
+        "kvff": params.velocity_feedforward, "position_period": params.position_loop_period_s,
+        "sync_gain": params.tandem_sync_gain, "sync_limit": params.sync_error_limit_m,
+        "geometry": geometry.ravel(), "from_scales": feedback.kernel_constants[0],
+        "d1": feedback.d1_m, "d2": feedback.d2_m}
+    constants = np.zeros(PDF_CONSTANTS["size"])
+    for name, value in values.items():
+        value = np.atleast_1d(np.asarray(value, dtype=float))
+        constants[PDF_CONSTANTS[name]:PDF_CONSTANTS[name] + value.size] = value
+    return constants
+
+
 class PdfServo:
     """The I-P servo of the module docstring, one loop per motor.
 
@@ -315,18 +348,10 @@ class PdfServo:
 
     def reset(self) -> None:
         """Zero the integrators, filters and position-loop phase; forget the last sample."""
-        self._feedback.reset()
+        self.state = np.zeros(STATE_SIZE)
+        self._feedback.previous = self.state[FEEDBACK_MEMORY:FEEDBACK_MEMORY + 3]
         self._torque_filter.reset()
         self._notch.reset()
-        # Per-motor state as Python floats: scalar arithmetic on 2-vectors is several times
-        # cheaper than numpy's, with the same IEEE operations and so the same values.
-        self._integrator_m = [0.0, 0.0]
-        self._velocity_command = [0.0, 0.0]
-        self._move_velocity = [0.0, 0.0]  # dr_i / T_p of the last position-loop period
-        self._previous_reference: list[float] | None = None
-        self._ticks = 0
-        self.sync_error_m = 0.0
-        self.alarms: set[str] = set()
 
     def set_parameters(self, params: PdfParameters) -> None:
         """New gains from the next period on, keeping integrators, filters and loop phase.
@@ -359,84 +384,58 @@ class PdfServo:
         self._motor_geometry = _motor_geometry(model)
         self._motor_masses = motor_masses_kg(params)
         self._excitation = ExcitationSignal(params.excitation)
-        g = params.velocity_gain_scale
-        # What compute() needs per period, evaluated once (the same expressions).
-        self._constants = (
-            params.position_loop_ratio, g, params.pk1v, params.pk2v,
-            params.integrator_limit_n / (g * params.pk1v) if params.pk1v > 0.0 else 0.0,
-            (params.acceleration_feedforward * self._motor_masses).tolist(),
-            params.velocity_loop_feedforward, params.force_limit_n, params.excitation.is_active,
-            params.excitation.injection)
+        self.constants = pdf_constants(params, self.period_s, self._motor_geometry,
+                                       self._motor_masses, self._feedback)
         self.parameters = params
 
     @property
     def integrator_m(self) -> np.ndarray:
         """The velocity-loop integrators z_1, z_2 (m of integrated velocity error)."""
-        return np.array(self._integrator_m)
+        return self.state[Z:Z + 2].copy()
 
     @property
     def integrator_force_n(self) -> np.ndarray:
         """The integral terms g PK1V z_i (N)."""
         p = self.parameters
-        return p.velocity_gain_scale * p.pk1v * np.array(self._integrator_m)
+        return p.velocity_gain_scale * p.pk1v * self.integrator_m
 
     @property
     def velocity_command(self) -> np.ndarray:
         """The held velocity commands Vcmd_1, Vcmd_2 (m/s)."""
-        return np.array(self._velocity_command)
+        return self.state[VELOCITY_COMMAND:VELOCITY_COMMAND + 2].copy()
 
-    def _position_loop(self, y1: float, y2: float, r1: float, r2: float) -> None:
-        """Vcmd, the sync error and its alarm, once per position-loop period (motor travels
-        y_i, their commands r_i)."""
-        p = self.parameters
-        previous = [y1, y2] if self._previous_reference is None else self._previous_reference
-        self._previous_reference = [r1, r2]
-        self.sync_error_m = float((y1 - y2) - (r1 - r2))
-        sync = p.tandem_sync_gain * self.sync_error_m / 2.0
-        kpos, kvff, period = (p.position_gain_per_s, p.velocity_feedforward,
-                              p.position_loop_period_s)
-        move1, move2 = (r1 - previous[0]) / period, (r2 - previous[1]) / period
-        self._move_velocity = [move1, move2]
-        self._velocity_command = [kpos * (r1 - y1) + kvff * move1 + sync * -1.0,
-                                  kpos * (r2 - y2) + kvff * move2 + sync * 1.0]
-        if 0.0 < p.sync_error_limit_m < abs(self.sync_error_m):
-            self.alarms.add(SYNC_ERROR_ALARM)
-        else:
-            self.alarms.discard(SYNC_ERROR_ALARM)
+    @property
+    def sync_error_m(self) -> float:
+        """The last synchronisation error ``(y1 - y2) - (r1 - r2)`` (m)."""
+        return float(self.state[SYNC_ERROR])
+
+    @property
+    def alarms(self) -> set[str]:
+        """Active alarms."""
+        return {SYNC_ERROR_ALARM} if self.state[SYNC_ALARM] else set()
+
+    @property
+    def kernel_arguments(self) -> tuple[np.ndarray, ...] | None:
+        """``pdf_step``'s arguments before the measurement (None with an excitation, which
+        is computed per period outside the kernels)."""
+        if self.parameters.excitation.is_active:
+            return None
+        return (self.state, self.constants, *self._torque_filter.kernel_arguments,
+                *self._notch.kernel_arguments)
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
         """Motor forces F_1, F_2 (N) for this velocity-loop period; ValueError if not finite.
 
-        In Python floats per motor, each operation the elementwise one of the vector form
-        (the module docstring); the 2 x 2 geometry products stay numpy's, whose BLAS may
-        fuse multiply-adds.
+        By the kernel ``pdf_step`` (platform_sim/kernels.c), which the in-process loop calls
+        too.
         """
-        reference_values(reference)  # ValueError unless finite
-        _, _, _, _, y1, v1, y2, v2 = self._feedback.update_values(measurement)
-        (ratio, g, pk1v, pk2v, bound, acceleration_gain, velocity_share, limit, active,
-         injection) = self._constants
-        injected = (self._excitation.per_motor(measurement.time_ns).tolist() if active
-                    else [0.0, 0.0])
-        if self._ticks % ratio == 0:
-            r1, r2 = (self._motor_geometry @ reference.position).tolist()
-            if injection == "position_command":
-                r1, r2 = r1 + injected[0], r2 + injected[1]
-            self._position_loop(y1, y2, r1, r2)
-        self._ticks += 1
-        added = injected if injection == "velocity_command" else (0.0, 0.0)
-        vc1, vc2 = self._velocity_command
-        z1, z2 = self._integrator_m
-        z1 = clip(z1 + self.period_s * ((vc1 + added[0]) - v1), -bound, bound)
-        z2 = clip(z2 + self.period_s * ((vc2 + added[1]) - v2), -bound, bound)
-        a1, a2 = (self._motor_geometry @ reference.acceleration).tolist()
-        move1, move2 = self._move_velocity  # the P term's velocity, less the fed-forward share
-        p1, p2 = v1 - velocity_share * move1, v2 - velocity_share * move2
-        added = injected if injection == "force" else (0.0, 0.0)
-        f1 = g * (pk1v * z1 + pk2v * p1) + acceleration_gain[0] * a1 + added[0]
-        f2 = g * (pk1v * z2 + pk2v * p2) + acceleration_gain[1] * a2 + added[1]
-        check_finite_pair(f1, f2)
-        self._integrator_m = [z1, z2]
-        f1, f2 = self._notch.step_values(self._torque_filter.step_values([f1, f2]))
-        f1, f2 = clip(f1, -limit, limit), clip(f2, -limit, limit)
-        check_finite_pair(f1, f2)
-        return np.array([f1, f2])
+        values = reference_array(reference)
+        position, velocity = checked_arrays(measurement)
+        injected = (self._excitation.per_motor(measurement.time_ns)
+                    if self.parameters.excitation.is_active else np.zeros(2))
+        out = np.empty(2)
+        if pdf_step(self.state, self.constants, *self._torque_filter.kernel_arguments,
+                    *self._notch.kernel_arguments, position, velocity, values,
+                    np.ascontiguousarray(injected, dtype=float), out) != FORCES:
+            raise ValueError(f"control law produced a non-finite force {out}")
+        return out

@@ -22,16 +22,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from platform_sim._kernels import SMC_CONSTANTS, SMC_STATE, smc_step
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
-from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
-from servo_controller.laws.common import (
-    check_finite_pair,
-    clip,
-    design_warning,
-    reference_values,
-)
+from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator, checked_arrays
+from servo_controller.laws.common import FORCES, design_warning, reference_array
 from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.reference import ReferenceSample
 
@@ -294,6 +290,28 @@ def design_smc(platform: PlatformParameters, params: SmcParameters) -> SmcDesign
         net_yaw_stiffness=float(net), destabilising_k_e_error=float(critical))
 
 
+# The controller's per-period state (``SlidingModeController.state``; its layout is the
+# kernel's): the last S, then the feedback estimator's memory (three values).
+SLIDING, FEEDBACK_MEMORY, STATE_SIZE = (SMC_STATE[name] for name in ("sliding", "feedback",
+                                                                      "size"))
+
+
+def smc_constants(design: SmcDesign, params: SmcParameters,
+                  feedback: FeedbackEstimator) -> np.ndarray:
+    """What ``smc_step`` needs per period, evaluated once (``SMC_CONSTANTS``' layout): H, H A
+    for sgn(v xi) = -1, 0, +1 and (HB)^-1 row-major, phi_i, k_i, flags and limits."""
+    values = {"h": design.h, "ha": np.stack([design.h @ a for a in design.model_matrices]),
+              "hb_inverse": design.hb_inverse, "phi": design.boundary_layer,
+              "gains": design.gains, "saturation": params.switching == "saturation",
+              "limit": params.force_limit_n, "from_scales": feedback.kernel_constants[0],
+              "d1": feedback.d1_m, "d2": feedback.d2_m, "period": feedback.period_s}
+    constants = np.zeros(SMC_CONSTANTS["size"])
+    for name, value in values.items():
+        value = np.asarray(value, dtype=float).ravel()
+        constants[SMC_CONSTANTS[name]:SMC_CONSTANTS[name] + value.size] = value
+    return constants
+
+
 class SlidingModeController:
     """The tracking SMC of the module docstring, run once per control period.
 
@@ -319,8 +337,19 @@ class SlidingModeController:
 
     def reset(self) -> None:
         """Forget the last scale sample."""
-        self._feedback.reset()
-        self.sliding_variable = np.zeros(2)
+        self.state = np.zeros(STATE_SIZE)
+        self._feedback.previous = self.state[FEEDBACK_MEMORY:FEEDBACK_MEMORY + 3]
+
+    @property
+    def sliding_variable(self) -> np.ndarray:
+        """The last S (2,)."""
+        return self.state[SLIDING:SLIDING + 2].copy()
+
+    @property
+    def kernel_arguments(self) -> tuple[np.ndarray, ...] | None:
+        """``smc_step``'s arguments before the measurement (None with an excitation, which is
+        computed per period outside the kernels)."""
+        return None if self.parameters.excitation.is_active else (self.state, self.constants)
 
     def set_parameters(self, params: SmcParameters) -> None:
         """New design from the next period on, keeping the feedback's differencing memory.
@@ -337,43 +366,21 @@ class SlidingModeController:
         self._feedback.configure(params.feedback_source, params.design_model.d1_m,
                                  params.design_model.d2_m)
         self._excitation = ExcitationSignal(params.excitation)
-        # What compute() needs per period, evaluated once: H A for sgn(v xi) = -1, 0, +1
-        # (the same matrix products compute() made every period), the gains as floats.
-        self._constants = (
-            design.h, tuple(design.h @ a for a in design.model_matrices), design.hb_inverse,
-            design.boundary_layer.tolist(), design.gains.tolist(),
-            params.switching == "saturation", params.force_limit_n, params.excitation.is_active)
+        self.constants = smc_constants(design, params, self._feedback)
         self.design, self.parameters = design, params
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
         """Motor forces (2,) N, clipped to the force limit; ValueError if not finite.
 
-        Elementwise steps in Python floats (the same IEEE operations as the vector form);
-        the matrix products stay numpy's, whose BLAS may fuse multiply-adds.
+        By the kernel ``smc_step`` (platform_sim/kernels.c), which the in-process loop calls
+        too.
         """
-        (r_y, r_xi), (r_v, r_w), (r_a, r_alpha) = reference_values(reference)
-        y, v, xi, w, _, _, _, _ = self._feedback.update_values(measurement)
-        h, h_a, hb_inverse, (phi1, phi2), (k1, k2), saturation, limit, active = self._constants
-        x = np.array([y, v, xi, w])
-        sliding = h @ np.array([y - r_y, v - r_v, xi - r_xi, w - r_w])
-        s1, s2 = sliding.tolist()
-        if saturation:
-            switch1, switch2 = clip(s1 / phi1, -1.0, 1.0), clip(s2 / phi2, -1.0, 1.0)
-        else:
-            switch1, switch2 = _sign(s1), _sign(s2)
-        product = v * xi  # A(sgn(v xi)): model_matrices[sgn + 1]
-        h_ax = (h_a[2 if product > 0.0 else 0 if product < 0.0 else 1] @ x).tolist()
-        h_dx = (h @ np.array([r_v, r_a, r_w, r_alpha])).tolist()
-        f1, f2 = (hb_inverse @ np.array([h_dx[0] - h_ax[0] - k1 * switch1,
-                                         h_dx[1] - h_ax[1] - k2 * switch2])).tolist()
-        if active:
-            e1, e2 = self._excitation.per_motor(measurement.time_ns).tolist()
-            f1, f2 = f1 + e1, f2 + e2
-        check_finite_pair(f1, f2)
-        self.sliding_variable = sliding
-        return np.array([clip(f1, -limit, limit), clip(f2, -limit, limit)])
-
-
-def _sign(value: float) -> float:
-    """``np.sign`` of one float (0.0 for either zero, NaN for NaN)."""
-    return 1.0 if value > 0.0 else -1.0 if value < 0.0 else 0.0 if value == 0.0 else value
+        values = reference_array(reference)
+        position, velocity = checked_arrays(measurement)
+        injected = (self._excitation.per_motor(measurement.time_ns)
+                    if self.parameters.excitation.is_active else np.zeros(2))
+        out = np.empty(2)
+        if smc_step(self.state, self.constants, position, velocity, values,
+                    np.ascontiguousarray(injected, dtype=float), out) != FORCES:
+            raise ValueError(f"control law produced a non-finite force {out}")
+        return out
