@@ -81,7 +81,9 @@ def run_in_process(experiment: Experiment,
                 m, k = machine.measurement, reached
                 if progress is not None and k % PROGRESS_STEPS == 0:
                     progress(k, steps)
-                continue
+                if k == stop:
+                    continue
+            # else step k is one for Python (the loop has just given it back: no retry)
         time_ns[k], position[k], velocity[k], applied[k] = (m.time_ns, m.position, m.velocity,
                                                             m.applied_force_n)
         for name in events.get(k, ()):
@@ -126,7 +128,7 @@ def run_common_steps(k: int, stop: int, records: tuple, machine: EmulatedMachine
     plant_arguments = (None if machine.disturbances is not None
                        else machine.integrator.common_period_arguments())
     if (law_arguments is None or plant_arguments is None
-            or not isinstance(reference, SampledTrajectory)
+            or type(reference) is not SampledTrajectory
             or type(law) not in (pdf.PdfServo, smc.SlidingModeController)):
         return k
     if isinstance(law, pdf.PdfServo):

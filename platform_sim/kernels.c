@@ -22,6 +22,9 @@
 /* contract.STATE_JOINTS' indices (tests/plant checks them against contract.py). */
 enum { Y = 0, YAW = 1, SCALE_1 = 6, SCALE_2 = 7 };
 
+/* The longest vector a kernel keeps on its stack (maps' rows and columns, measurements). */
+enum { MAX_VECTOR = 4096, MAX_FILTER_ORDER = 64 };
+
 /* What a period reports (machine.py). */
 enum { MEASURED = 0, NON_FINITE = 1, BEYOND_TRAVEL = 2, UNCOMMON = 3 };
 /* What a law reports (laws/common.py). */
@@ -71,7 +74,11 @@ typedef struct {
     double *observed;          /* (series_width - n) */
 } Period;
 
-/* One period in the common case, all or nothing (integrator.common_period's notes). */
+/* One period in the common case, all or nothing: piece p's command (after where
+ * new_command[p], else before) into the work vector, then the whole piece by maps[p], its
+ * pattern checked throughout unless !checked (no friction). 1: w and observed are the
+ * period's end; 0: a piece leaves its pattern (an event, a kink, a clearance) and nothing
+ * is changed, the caller steps the period piece by piece. */
 static int common_period(const double *before, const double *after, const Period *p)
 {
     double trial[p->columns], z[p->rows];
@@ -413,8 +420,8 @@ typedef struct {
     int delayed;
 } Drive;
 
-/* run_in_process's loop body for the steps in which only the arithmetic happens; each step
- * all or nothing (inprocess.common_steps' notes). */
+/* run_in_process's loop body for the steps in which only the arithmetic happens, each step
+ * all or nothing (inprocess.run_common_steps' notes): the step reached, measured updated. */
 static Py_ssize_t common_steps(Py_ssize_t k, Py_ssize_t stop, int64_t period_ns,
                                const Records *r, const int64_t *reference_times_ns,
                                Py_ssize_t reference_count, const double *reference_table,
@@ -425,7 +432,9 @@ static Py_ssize_t common_steps(Py_ssize_t k, Py_ssize_t stop, int64_t period_ns,
     Py_ssize_t torque_size = law->torque.order * law->torque.channels;
     Py_ssize_t notch_size = law->notch.order * law->notch.channels;
     double here[half], ahead[half], out[2 * half], sample[6], forces[2];
-    double saved_law[law->state_size], saved_w[p->columns], saved_observed[p->series_width - n];
+    double saved_law[law->state_size], saved_w[p->columns];
+    double saved_observed[p->series_width - n + 1];  /* + 1: never a zero-length array */
+    size_t observed_size = (p->series_width - n) * sizeof(double);
     double saved_sent[4], saved_torque[torque_size + 1], saved_notch[notch_size + 1];
     double saved_torque_last[2], saved_notch_last[2];
     int64_t saved_saturated[2];
@@ -435,7 +444,7 @@ static Py_ssize_t common_steps(Py_ssize_t k, Py_ssize_t stop, int64_t period_ns,
     for (Py_ssize_t step = k; step < stop; step++) {
         memcpy(saved_law, law->state, sizeof saved_law);
         memcpy(saved_w, p->w, sizeof saved_w);
-        memcpy(saved_observed, p->observed, sizeof saved_observed);
+        memcpy(saved_observed, p->observed, observed_size);
         memcpy(saved_sent, d->sent, sizeof saved_sent);
         memcpy(saved_saturated, d->saturated, sizeof saved_saturated);
         memcpy(saved_torque, law->torque.state, torque_size * sizeof(double));
@@ -479,7 +488,7 @@ static Py_ssize_t common_steps(Py_ssize_t k, Py_ssize_t stop, int64_t period_ns,
         if (!taken) {
             memcpy(law->state, saved_law, sizeof saved_law);
             memcpy(p->w, saved_w, sizeof saved_w);
-            memcpy(p->observed, saved_observed, sizeof saved_observed);
+            memcpy(p->observed, saved_observed, observed_size);
             memcpy(d->sent, saved_sent, sizeof saved_sent);
             memcpy(d->saturated, saved_saturated, sizeof saved_saturated);
             memcpy(law->torque.state, saved_torque, torque_size * sizeof(double));
@@ -520,6 +529,10 @@ static void *array(Views *views, PyObject *object, const char *name, char kind, 
 {
     if (PyErr_Occurred())
         return NULL;
+    if (views->count == (int)(sizeof views->views / sizeof views->views[0])) {
+        PyErr_Format(PyExc_ValueError, "%s: too many array arguments", name);
+        return NULL;
+    }
     Py_buffer *view = &views->views[views->count];
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(object, view, flags) != 0) {
@@ -529,7 +542,11 @@ static void *array(Views *views, PyObject *object, const char *name, char kind, 
     }
     views->count++;
     const char *format = view->format ? view->format : "B";
-    char code = format[strlen(format) - 1];
+    const char *code_at = format;
+    if (*code_at == '@' || *code_at == '=' || (*code_at == '<' && PY_LITTLE_ENDIAN)
+        || (*code_at == '>' && PY_BIG_ENDIAN))
+        code_at++;  /* the native byte order */
+    char code = strlen(code_at) == 1 ? code_at[0] : '\0';
     int fits = kind == 'd' ? code == 'd' && view->itemsize == 8
              : kind == '?' ? code == '?' && view->itemsize == 1
              : (code == 'q' || code == 'l') && view->itemsize == 8;
@@ -577,6 +594,17 @@ static int arity(const char *name, Py_ssize_t nargs, Py_ssize_t expected)
     return 1;
 }
 
+/* A wrapper's frame: its array views, its arity check; its return, the views released. */
+#define ARGUMENTS(name, expected)                                                         \
+    Views v = {.count = 0};                                                               \
+    if (!arity(name, nargs, expected))                                                    \
+        return NULL
+#define RETURN(value)                                                                     \
+    do {                                                                                  \
+        release(&v);                                                                      \
+        return PyErr_Occurred() ? NULL : (value);                                         \
+    } while (0)
+
 /* Period from args[0:10]: maps, new_command, w, first, n, checked, relevant, signs,
  * series_width, observed. */
 static void period_arguments(Views *v, PyObject *const *args, Period *p)
@@ -596,7 +624,9 @@ static void period_arguments(Views *v, PyObject *const *args, Period *p)
     p->rows = maps[1];
     p->columns = maps[2];
     p->n_signed = signs;
-    require(pieces == maps[0] && work == maps[2] && p->first + 2 <= work && p->n <= work
+    require(pieces == maps[0] && pieces > 0 && 0 < maps[1] && maps[1] <= MAX_VECTOR
+            && 0 < maps[2] && maps[2] <= MAX_VECTOR && work == maps[2] && p->first >= 0
+            && p->first + 2 <= work && p->n >= 0 && p->n <= work
             && relevant == signs && p->series_width <= maps[1]
             && p->n + signs <= p->series_width && observed == p->series_width - p->n
             && (!p->checked || p->n + signs <= maps[1]),
@@ -611,7 +641,8 @@ static void measure_arguments(Views *v, PyObject *const *args, Py_ssize_t n, Mea
     m->outputs = shape[0];
     m->travel_limit_m = number(args[1]);
     m->resolution_m = number(args[2]);
-    require(shape[1] == n && shape[0] >= 2 * (SCALE_2 + 1) && shape[0] % 2 == 0,
+    require(shape[1] == n && shape[0] >= 2 * (SCALE_2 + 1) && shape[0] % 2 == 0
+            && shape[0] <= MAX_VECTOR,
             "the output matrix does not fit the state");
 }
 
@@ -624,7 +655,7 @@ static void filter_arguments(Views *v, PyObject *const *args, Filter *f)
     f->last_output = array(v, args[3], "last output", 'd', 1, 1, &last);
     f->order = state[0];
     f->channels = state[1];
-    require(b == state[0] + 1 && a == b && last == state[1],
+    require(b == state[0] + 1 && a == b && last == state[1] && state[0] <= MAX_FILTER_ORDER,
             "the filter's coefficients, state and last output do not fit");
 }
 
@@ -632,27 +663,22 @@ static void filter_arguments(Views *v, PyObject *const *args, Filter *f)
 
 static PyObject *py_apply_map(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("apply_map", 3);
     Py_ssize_t matrix_shape[2] = {0}, w_size = 0, out_size = 0;
-    if (!arity("apply_map", nargs, 3))
-        return NULL;
     const double *matrix = array(&v, args[0], "matrix", 'd', 2, 0, matrix_shape);
     const double *w = array(&v, args[1], "w", 'd', 1, 0, &w_size);
     double *out = array(&v, args[2], "out", 'd', 1, 1, &out_size);
     if (require(w_size >= matrix_shape[1] && out_size == matrix_shape[0],
                 "matrix, w and out do not fit"))
         apply_map(matrix, matrix_shape[0], matrix_shape[1], w, out);
-    release(&v);
-    return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+    RETURN(Py_NewRef(Py_None));
 }
 
 static PyObject *py_common_cells(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("common_cells", 7);
     Py_ssize_t matrix_shape[2] = {0}, w_size = 0, relevant = 0, signs = 0, z_size = 0;
     int holds = 0;
-    if (!arity("common_cells", nargs, 7))
-        return NULL;
     const double *matrix = array(&v, args[0], "matrix", 'd', 2, 0, matrix_shape);
     const double *w = array(&v, args[1], "w", 'd', 1, 0, &w_size);
     Py_ssize_t n = integer(args[2]);
@@ -661,39 +687,33 @@ static PyObject *py_common_cells(PyObject *self, PyObject *const *args, Py_ssize
     Py_ssize_t series_width = integer(args[5]);
     double *z = array(&v, args[6], "z", 'd', 1, 1, &z_size);
     if (require(w_size >= matrix_shape[1] && z_size == matrix_shape[0] && relevant == signs
-                && n + signs <= z_size && series_width <= z_size,
+                && n >= 0 && series_width >= 0 && n + signs <= z_size && series_width <= z_size,
                 "matrix, w, signs and z do not fit"))
         holds = common_cells(matrix, matrix_shape[0], matrix_shape[1], w, n, relevant_signs,
                              needed, signs, series_width, z);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyBool_FromLong(holds);
+    RETURN(PyBool_FromLong(holds));
 }
 
 static PyObject *py_common_period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("common_period", 12);
     Period p;
     Py_ssize_t before_size = 0, after_size = 0;
     int taken = 0;
-    if (!arity("common_period", nargs, 12))
-        return NULL;
     const double *before = array(&v, args[0], "before", 'd', 1, 0, &before_size);
     const double *after = array(&v, args[1], "after", 'd', 1, 0, &after_size);
     period_arguments(&v, args + 2, &p);
     if (require(before_size == 2 && after_size == 2, "the commands must have two forces"))
         taken = common_period(before, after, &p);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyBool_FromLong(taken);
+    RETURN(PyBool_FromLong(taken));
 }
 
 static PyObject *py_measure(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("measure", 6);
     Measure m;
     Py_ssize_t w_size = 0, out_size = 0;
     int status = 0;
-    if (!arity("measure", nargs, 6))
-        return NULL;
     double *w = array(&v, args[1], "w", 'd', 1, 0, &w_size);
     Py_ssize_t n = integer(args[2]);
     PyObject *limits[3] = {args[0], args[3], args[4]};
@@ -701,16 +721,13 @@ static PyObject *py_measure(PyObject *self, PyObject *const *args, Py_ssize_t na
     double *out = array(&v, args[5], "out", 'd', 1, 1, &out_size);
     if (require(n <= w_size && out_size == m.outputs, "w and out do not fit the output"))
         status = measure(&m, w, n, out);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyLong_FromLong(status);
+    RETURN(PyLong_FromLong(status));
 }
 
 static PyObject *py_period_commands(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("period_commands", 6);
     Py_ssize_t sent_shape[2] = {0}, commands_shape[2] = {0};
-    if (!arity("period_commands", nargs, 6))
-        return NULL;
     double f1 = number(args[0]), f2 = number(args[1]), limit = number(args[2]);
     const double *sent = array(&v, args[3], "sent", 'd', 2, 0, sent_shape);
     int delayed = flag(args[4]);
@@ -718,20 +735,17 @@ static PyObject *py_period_commands(PyObject *self, PyObject *const *args, Py_ss
     if (require(sent_shape[0] == 2 && sent_shape[1] == 2 && commands_shape[0] == 3
                 && commands_shape[1] == 2, "sent must be (2, 2) and commands (3, 2)"))
         period_commands(f1, f2, limit, sent, delayed, commands);
-    release(&v);
-    return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+    RETURN(Py_NewRef(Py_None));
 }
 
 static PyObject *py_common_machine_period(PyObject *self, PyObject *const *args,
                                           Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("common_machine_period", 19);
     Period p;
     Measure m;
     Py_ssize_t sent_shape[2] = {0}, out_size = 0;
     int status = UNCOMMON;
-    if (!arity("common_machine_period", nargs, 19))
-        return NULL;
     double f1 = number(args[0]), f2 = number(args[1]), limit = number(args[2]);
     double *sent = array(&v, args[3], "sent", 'd', 2, 1, sent_shape);
     int delayed = flag(args[4]);
@@ -741,16 +755,13 @@ static PyObject *py_common_machine_period(PyObject *self, PyObject *const *args,
     if (require(sent_shape[0] == 2 && sent_shape[1] == 2 && out_size == m.outputs,
                 "sent must be (2, 2) and out fit the output"))
         status = common_machine_period(f1, f2, limit, sent, delayed, &p, &m, out);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyLong_FromLong(status);
+    RETURN(PyLong_FromLong(status));
 }
 
 static PyObject *py_sample_reference(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("sample_reference", 4);
     Py_ssize_t count = 0, table_shape[2] = {0}, out_size = 0;
-    if (!arity("sample_reference", nargs, 4))
-        return NULL;
     const int64_t *times = array(&v, args[0], "times_ns", 'q', 1, 0, &count);
     const double *table = array(&v, args[1], "table", 'd', 2, 0, table_shape);
     int64_t time_ns = integer(args[2]);
@@ -758,8 +769,7 @@ static PyObject *py_sample_reference(PyObject *self, PyObject *const *args, Py_s
     if (require(count > 0 && table_shape[0] == count && table_shape[1] == 6 && out_size == 6,
                 "the trajectory's times (P,), table (P, 6) and out (6,) do not fit"))
         sample_reference(times, count, table, time_ns, out);
-    release(&v);
-    return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+    RETURN(Py_NewRef(Py_None));
 }
 
 /* Position and velocity (2 (SCALE_2 + 1) entries in all) of a measurement. */
@@ -771,10 +781,8 @@ static int measurement_fits(Py_ssize_t position, Py_ssize_t velocity)
 
 static PyObject *py_feedback_values(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("feedback_values", 8);
     Py_ssize_t position_size = 0, velocity_size = 0, previous = 0, out_size = 0;
-    if (!arity("feedback_values", nargs, 8))
-        return NULL;
     int from_scales = flag(args[0]);
     double d1 = number(args[1]), d2 = number(args[2]), period = number(args[3]);
     const double *position = array(&v, args[4], "position", 'd', 1, 0, &position_size);
@@ -784,24 +792,20 @@ static PyObject *py_feedback_values(PyObject *self, PyObject *const *args, Py_ss
     if (measurement_fits(position_size, velocity_size)
         && require(previous == 3 && out_size == 8, "previous must be (3,) and out (8,)"))
         feedback_values(from_scales, d1, d2, period, position, velocity, memory, out);
-    release(&v);
-    return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+    RETURN(Py_NewRef(Py_None));
 }
 
 static PyObject *py_filter_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("filter_step", 6);
     Filter f;
     Py_ssize_t x_size = 0, y_size = 0;
-    if (!arity("filter_step", nargs, 6))
-        return NULL;
     filter_arguments(&v, args, &f);
     const double *x = array(&v, args[4], "x", 'd', 1, 0, &x_size);
     double *y = array(&v, args[5], "y", 'd', 1, 1, &y_size);
     if (require(x_size == f.channels && y_size == f.channels, "x and y must have the channels"))
         filter_step(&f, x, y);
-    release(&v);
-    return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+    RETURN(Py_NewRef(Py_None));
 }
 
 /* The law's inputs from args[0:4]: position, velocity, reference, injected; then out. */
@@ -820,14 +824,12 @@ static void law_inputs(Views *v, PyObject *const *args, const double **inputs, d
 
 static PyObject *py_pdf_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("pdf_step", 15);
     Filter torque, notch;
     Py_ssize_t state_size = 0, constants_size = 0;
     const double *inputs[4];
     double *out;
     int status = 0;
-    if (!arity("pdf_step", nargs, 15))
-        return NULL;
     double *state = array(&v, args[0], "state", 'd', 1, 1, &state_size);
     const double *constants = array(&v, args[1], "constants", 'd', 1, 0, &constants_size);
     filter_arguments(&v, args + 2, &torque);
@@ -838,27 +840,23 @@ static PyObject *py_pdf_step(PyObject *self, PyObject *const *args, Py_ssize_t n
                 "the PDF's state, constants or filters do not fit"))
         status = pdf_step(state, constants, &torque, &notch, inputs[0], inputs[1], inputs[2],
                           inputs[3], out);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyLong_FromLong(status);
+    RETURN(PyLong_FromLong(status));
 }
 
 static PyObject *py_smc_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("smc_step", 7);
     Py_ssize_t state_size = 0, constants_size = 0;
     const double *inputs[4];
     double *out;
     int status = 0;
-    if (!arity("smc_step", nargs, 7))
-        return NULL;
     double *state = array(&v, args[0], "state", 'd', 1, 1, &state_size);
     const double *constants = array(&v, args[1], "constants", 'd', 1, 0, &constants_size);
     law_inputs(&v, args + 2, inputs, &out);
     if (require(state_size == S_STATE_SIZE && constants_size == SC_SIZE,
                 "the SMC's state or constants do not fit"))
         status = smc_step(state, constants, inputs[0], inputs[1], inputs[2], inputs[3], out);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyLong_FromLong(status);
+    RETURN(PyLong_FromLong(status));
 }
 
 static PyObject *py_alarm_due(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -871,19 +869,16 @@ static PyObject *py_alarm_due(PyObject *self, PyObject *const *args, Py_ssize_t 
 
 static PyObject *py_saturation_due(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("saturation_due", 7);
     Py_ssize_t size = 0;
     int due = 0;
-    if (!arity("saturation_due", nargs, 7))
-        return NULL;
     double f1 = number(args[0]), f2 = number(args[1]), at_limit = number(args[2]);
     int64_t *saturated = array(&v, args[3], "saturated", 'q', 1, 1, &size);
     double period = number(args[4]), alarm = number(args[5]);
     int latched = flag(args[6]);
     if (require(size == 2, "saturated must be (2,)"))
         due = saturation_due(f1, f2, at_limit, saturated, period, alarm, latched);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyBool_FromLong(due);
+    RETURN(PyBool_FromLong(due));
 }
 
 /* common_steps(k, stop, period_ns, time_ns, position, velocity, applied, command,
@@ -894,7 +889,7 @@ static PyObject *py_saturation_due(PyObject *self, PyObject *const *args, Py_ssi
  *              <the period's 10>, <the measure's 3>, measured) -> the step reached */
 static PyObject *py_common_steps(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Views v = {.count = 0};
+    ARGUMENTS("common_steps", 46);
     Records r;
     Law law;
     Drive d;
@@ -903,8 +898,6 @@ static PyObject *py_common_steps(PyObject *self, PyObject *const *args, Py_ssize
     Py_ssize_t steps = 0, position[2] = {0}, velocity[2] = {0}, applied[2] = {0};
     Py_ssize_t command[2] = {0}, reference_count = 0, table[2] = {0}, state = 0, constants = 0;
     Py_ssize_t saturated = 0, sent[2] = {0}, measured_size = 0, reached = 0;
-    if (!arity("common_steps", nargs, 46))
-        return NULL;
     Py_ssize_t k = integer(args[0]), stop = integer(args[1]);
     int64_t period_ns = integer(args[2]);
     r.time_ns = array(&v, args[3], "time_ns", 'q', 1, 1, &steps);
@@ -948,8 +941,7 @@ static PyObject *py_common_steps(PyObject *self, PyObject *const *args, Py_ssize
                 "the records, reference, law, drives and measurement do not fit"))
         reached = common_steps(k, stop, period_ns, &r, reference_times, reference_count,
                                reference_table, &law, &d, &p, &m, measured);
-    release(&v);
-    return PyErr_Occurred() ? NULL : PyLong_FromSsize_t(reached);
+    RETURN(PyLong_FromSsize_t(reached));
 }
 
 #define FUNCTION(name, doc) {#name, (PyCFunction)(void (*)(void))py_##name, METH_FASTCALL, doc}

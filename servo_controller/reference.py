@@ -12,7 +12,6 @@ from platform_sim import contract
 from platform_sim._kernels import sample_reference
 
 _REFERENCE_SIZE = len(contract.REFERENCE_JOINTS)
-_NS_PER_S = 1e9
 
 
 def _finite_vector(name: str, value) -> np.ndarray:

@@ -814,7 +814,3 @@ class PiecewiseExactIntegrator:
         self.stuck = stuck
         self._stuck_set = self._stuck_sets[tuple(stuck)]
         self._current = None
-
-    def measurement(self) -> np.ndarray:
-        """Positions then velocities (16,), STATE_JOINTS order, scales unquantised."""
-        return self.output @ self.work[:self.n_states]

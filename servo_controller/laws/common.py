@@ -4,6 +4,7 @@ from math import isfinite
 import numpy as np
 
 from platform_sim._kernels import STATUS
+from servo_controller.feedback import checked_arrays
 from servo_controller.reference import ReferenceSample
 
 FORCES, NON_FINITE_FORCE = STATUS["forces"], STATUS["non_finite_force"]
@@ -36,6 +37,25 @@ def reference_array(reference: ReferenceSample) -> np.ndarray:
     if not isfinite(sum(values.tolist())):
         check_reference(reference)
     return values.astype(float, copy=False)
+
+
+def kernel_inputs(measurement, reference: ReferenceSample,
+                  excitation) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A law kernel's inputs for one period: the measurement's position and velocity, the
+    reference's six values and the injected excitation (``excitation.per_motor``, zeros if
+    None); ValueError on a malformed or non-finite measurement or reference."""
+    values = reference_array(reference)
+    position, velocity = checked_arrays(measurement)
+    injected = (np.zeros(2) if excitation is None else
+                np.ascontiguousarray(excitation.per_motor(measurement.time_ns), dtype=float))
+    return position, velocity, values, injected
+
+
+def kernel_forces(status: int, out: np.ndarray) -> np.ndarray:
+    """``out``, the forces a law kernel wrote, if it reported them; else ValueError."""
+    if status != FORCES:
+        raise ValueError(f"control law produced a non-finite force {out}")
+    return out
 
 
 def design_warning(is_stable: bool, allow_unstable: bool, problem: str) -> str | None:

@@ -64,7 +64,6 @@ def discrete_notch(centre_hz: float, q: float, depth_db: float,
 IDENTITY = (np.array([1.0]), np.array([1.0]))
 
 
-
 class DiscreteFilter:
     """``b(z)/a(z)`` applied to each of ``channels`` signals (one per motor), transposed DF II.
 

@@ -45,8 +45,8 @@ from platform_sim._kernels import PDF_CONSTANTS, PDF_STATE, STATUS, pdf_step
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
-from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator, checked_arrays
-from servo_controller.laws.common import FORCES, design_warning, reference_array
+from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
+from servo_controller.laws.common import design_warning, kernel_forces, kernel_inputs
 from servo_controller.laws.excitation import INJECTION_POINTS, Excitation, ExcitationSignal
 from servo_controller.laws.filters import (
     IDENTITY,
@@ -325,10 +325,12 @@ class PdfServo:
 
     Attributes
     ----------
+    state, constants : np.ndarray
+        What ``pdf_step`` reads and updates every period (``PDF_STATE``, ``PDF_CONSTANTS``).
     sync_error_m : float
-        The last synchronisation error ``(y1 - y2) - (r1 - r2)`` (m).
+        The last synchronisation error ``(y1 - y2) - (r1 - r2)`` (m), read from ``state``.
     alarms : set of str
-        Active alarms (``"sync_error"``).
+        Active alarms (``"sync_error"``), read from ``state``: a new set at each reading.
     warnings : list of str
         Design warnings (an unstable design allowed by ``allow_unstable_design``).
     """
@@ -429,13 +431,9 @@ class PdfServo:
         By the kernel ``pdf_step`` (platform_sim/kernels.c), which the in-process loop calls
         too.
         """
-        values = reference_array(reference)
-        position, velocity = checked_arrays(measurement)
-        injected = (self._excitation.per_motor(measurement.time_ns)
-                    if self.parameters.excitation.is_active else np.zeros(2))
+        inputs = kernel_inputs(measurement, reference, self._excitation
+                               if self.parameters.excitation.is_active else None)
         out = np.empty(2)
-        if pdf_step(self.state, self.constants, *self._torque_filter.kernel_arguments,
-                    *self._notch.kernel_arguments, position, velocity, values,
-                    np.ascontiguousarray(injected, dtype=float), out) != FORCES:
-            raise ValueError(f"control law produced a non-finite force {out}")
-        return out
+        return kernel_forces(pdf_step(self.state, self.constants,
+                                      *self._torque_filter.kernel_arguments,
+                                      *self._notch.kernel_arguments, *inputs, out), out)

@@ -26,8 +26,8 @@ from platform_sim._kernels import SMC_CONSTANTS, SMC_STATE, smc_step
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
-from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator, checked_arrays
-from servo_controller.laws.common import FORCES, design_warning, reference_array
+from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
+from servo_controller.laws.common import design_warning, kernel_forces, kernel_inputs
 from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.reference import ReferenceSample
 
@@ -375,12 +375,7 @@ class SlidingModeController:
         By the kernel ``smc_step`` (platform_sim/kernels.c), which the in-process loop calls
         too.
         """
-        values = reference_array(reference)
-        position, velocity = checked_arrays(measurement)
-        injected = (self._excitation.per_motor(measurement.time_ns)
-                    if self.parameters.excitation.is_active else np.zeros(2))
+        inputs = kernel_inputs(measurement, reference, self._excitation
+                               if self.parameters.excitation.is_active else None)
         out = np.empty(2)
-        if smc_step(self.state, self.constants, position, velocity, values,
-                    np.ascontiguousarray(injected, dtype=float), out) != FORCES:
-            raise ValueError(f"control law produced a non-finite force {out}")
-        return out
+        return kernel_forces(smc_step(self.state, self.constants, *inputs, out), out)

@@ -6,7 +6,6 @@ the graph's nodes use. With ``compiled_loop=False`` every step goes the second w
 give the same record to the bit, through alarms, e-stops, resets and delays, and the
 compiled loop must have taken the steps it can (else this test would prove nothing).
 """
-import numpy as np
 import pytest
 
 import experiment_runner.inprocess as inprocess
@@ -66,8 +65,8 @@ def test_the_compiled_loop_gives_the_python_paths_record_to_the_bit(case, monkey
     compiled = inprocess.run_common_steps
     monkeypatch.setattr(inprocess, "run_common_steps", counted)
     record = run_in_process(experiment, drive_events=events)
-    for name in RECORDED:
-        assert np.array_equal(getattr(record, name), getattr(step_by_step, name)), name
+    for name in RECORDED:  # bytes: signed zeros too
+        assert getattr(record, name).tobytes() == getattr(step_by_step, name).tobytes(), name
     assert record.diagnostics == step_by_step.diagnostics
     assert sum(taken) >= least_share * experiment.steps, (sum(taken), experiment.steps)
 
