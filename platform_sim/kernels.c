@@ -714,10 +714,9 @@ static PyObject *py_measure(PyObject *self, PyObject *const *args, Py_ssize_t na
     Measure m;
     Py_ssize_t w_size = 0, out_size = 0;
     int status = 0;
-    double *w = array(&v, args[1], "w", 'd', 1, 0, &w_size);
-    Py_ssize_t n = integer(args[2]);
-    PyObject *limits[3] = {args[0], args[3], args[4]};
-    measure_arguments(&v, limits, n, &m);
+    double *w = array(&v, args[0], "w", 'd', 1, 0, &w_size);
+    Py_ssize_t n = integer(args[1]);
+    measure_arguments(&v, args + 2, n, &m);
     double *out = array(&v, args[5], "out", 'd', 1, 1, &out_size);
     if (require(n <= w_size && out_size == m.outputs, "w and out do not fit the output"))
         status = measure(&m, w, n, out);
@@ -954,7 +953,7 @@ static PyMethodDef methods[] = {
     FUNCTION(common_period, "common_period(before, after, maps, new_command, w, first, n,"
                             " checked, relevant, signs, series_width, observed): one period"
                             " in the common case, all or nothing; whether it was taken."),
-    FUNCTION(measure, "measure(output, w, n, travel_limit_m, resolution_m, out): status."),
+    FUNCTION(measure, "measure(w, n, output, travel_limit_m, resolution_m, out): status."),
     FUNCTION(period_commands, "period_commands(f1, f2, limit_n, sent, delayed, commands)."),
     FUNCTION(common_machine_period, "common_machine_period(f1, f2, limit_n, sent, delayed,"
                                     " <period>, output, travel_limit_m, resolution_m, out):"

@@ -209,7 +209,7 @@ class EmulatedMachine:
             self.integrator.advance_pieces(commands[0], commands[1], disturbance)
             self._sent_commands_n[1] = self._sent_commands_n[0]
             self._sent_commands_n[0] = commands[2]
-            status = measure(*self.measure_arguments, out)
+            status = self._measure_into(out)
         self._step_index += 1
         self._measurement = self.measured(status, out)
         return self._measurement
@@ -226,8 +226,8 @@ class EmulatedMachine:
 
     @property
     def measure_limits(self) -> tuple:
-        """``common_machine_period``'s last arguments before its output: the output matrix,
-        the travel limit and the scale resolution."""
+        """``measure``'s and ``common_machine_period``'s last arguments before their output:
+        the output matrix, the travel limit and the scale resolution."""
         return self.integrator.output, self._travel_limit_m, self._resolution_m
 
     def advanced_to(self, step_index: int, measured: np.ndarray) -> PlatformMeasurement:
@@ -241,12 +241,9 @@ class EmulatedMachine:
             velocity=measured[half:].copy(), applied_force_n=self.integrator.state[-2:].copy())
         return self._measurement
 
-    @property
-    def measure_arguments(self) -> tuple:
-        """The arguments of ``measure`` before its output."""
-        integrator = self.integrator
-        return (integrator.output, integrator.work, integrator.n_states, self._travel_limit_m,
-                self._resolution_m)
+    def _measure_into(self, out: np.ndarray) -> int:
+        """``measure`` of the current state into ``out``: its status."""
+        return measure(self.integrator.work, self.integrator.n_states, *self.measure_limits, out)
 
     def measured(self, status: int, out: np.ndarray) -> PlatformMeasurement:
         """The measurement ``measure`` wrote into ``out`` at the current step, or PlantFault
@@ -265,4 +262,4 @@ class EmulatedMachine:
     def _measure(self) -> PlatformMeasurement:
         """The measurement of the current state; faults on a non-finite or out-of-travel one."""
         out = np.empty(self.integrator.output.shape[0])
-        return self.measured(measure(*self.measure_arguments, out), out)
+        return self.measured(self._measure_into(out), out)

@@ -39,6 +39,16 @@ def reference_array(reference: ReferenceSample) -> np.ndarray:
     return values.astype(float, copy=False)
 
 
+def layout_vector(layout: dict[str, int], values: dict) -> np.ndarray:
+    """A kernel's constants vector: each value (a number or an array, flattened row-major)
+    from its offset in ``layout`` (a dict the kernels export, with its ``size``)."""
+    vector = np.zeros(layout["size"])
+    for name, value in values.items():
+        value = np.asarray(value, dtype=float).ravel()
+        vector[layout[name]:layout[name] + value.size] = value
+    return vector
+
+
 def kernel_inputs(measurement, reference: ReferenceSample,
                   excitation) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A law kernel's inputs for one period: the measurement's position and velocity, the

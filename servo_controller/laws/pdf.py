@@ -46,7 +46,12 @@ from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
-from servo_controller.laws.common import design_warning, kernel_forces, kernel_inputs
+from servo_controller.laws.common import (
+    design_warning,
+    kernel_forces,
+    kernel_inputs,
+    layout_vector,
+)
 from servo_controller.laws.excitation import INJECTION_POINTS, Excitation, ExcitationSignal
 from servo_controller.laws.filters import (
     IDENTITY,
@@ -286,28 +291,22 @@ INJECTION_CODES = {point: STATUS[f"{point.removesuffix('_command')}_injection"]
 """The kernel's code of each injection point of an excitation (NO_INJECTION: none)."""
 
 
-def pdf_constants(params: PdfParameters, period_s: float, geometry: np.ndarray,
-                  masses_kg: np.ndarray, feedback: FeedbackEstimator) -> np.ndarray:
+def pdf_constants(params: PdfParameters, period_s: float) -> np.ndarray:
     """What ``pdf_step`` needs per period, evaluated once (``PDF_CONSTANTS``' layout)."""
-    g = params.velocity_gain_scale
-    values = {
+    g, model = params.velocity_gain_scale, params.design_model
+    return layout_vector(PDF_CONSTANTS, {
         "ratio": params.position_loop_ratio, "gain_scale": g, "pk1v": params.pk1v,
         "pk2v": params.pk2v,
         "bound": params.integrator_limit_n / (g * params.pk1v) if params.pk1v > 0.0 else 0.0,
-        "acceleration_gain": params.acceleration_feedforward * masses_kg,
+        "acceleration_gain": params.acceleration_feedforward * motor_masses_kg(params),
         "velocity_share": params.velocity_loop_feedforward, "limit": params.force_limit_n,
         "injection": (INJECTION_CODES[params.excitation.injection]
                       if params.excitation.is_active else NO_INJECTION),
         "period": period_s, "kpos": params.position_gain_per_s,
         "kvff": params.velocity_feedforward, "position_period": params.position_loop_period_s,
         "sync_gain": params.tandem_sync_gain, "sync_limit": params.sync_error_limit_m,
-        "geometry": geometry.ravel(), "from_scales": feedback.kernel_constants[0],
-        "d1": feedback.d1_m, "d2": feedback.d2_m}
-    constants = np.zeros(PDF_CONSTANTS["size"])
-    for name, value in values.items():
-        value = np.atleast_1d(np.asarray(value, dtype=float))
-        constants[PDF_CONSTANTS[name]:PDF_CONSTANTS[name] + value.size] = value
-    return constants
+        "geometry": _motor_geometry(model), "from_scales": params.feedback_source == "scales",
+        "d1": model.d1_m, "d2": model.d2_m})
 
 
 class PdfServo:
@@ -383,11 +382,8 @@ class PdfServo:
         self._feedback.configure(params.feedback_source, model.d1_m, model.d2_m)
         self._torque_filter.set_coefficients(*torque)
         self._notch.set_coefficients(*notch)
-        self._motor_geometry = _motor_geometry(model)
-        self._motor_masses = motor_masses_kg(params)
         self._excitation = ExcitationSignal(params.excitation)
-        self.constants = pdf_constants(params, self.period_s, self._motor_geometry,
-                                       self._motor_masses, self._feedback)
+        self.constants = pdf_constants(params, self.period_s)
         self.parameters = params
 
     @property

@@ -27,7 +27,12 @@ from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
-from servo_controller.laws.common import design_warning, kernel_forces, kernel_inputs
+from servo_controller.laws.common import (
+    design_warning,
+    kernel_forces,
+    kernel_inputs,
+    layout_vector,
+)
 from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.reference import ReferenceSample
 
@@ -296,20 +301,16 @@ SLIDING, FEEDBACK_MEMORY, STATE_SIZE = (SMC_STATE[name] for name in ("sliding", 
                                                                       "size"))
 
 
-def smc_constants(design: SmcDesign, params: SmcParameters,
-                  feedback: FeedbackEstimator) -> np.ndarray:
+def smc_constants(design: SmcDesign, params: SmcParameters, period_s: float) -> np.ndarray:
     """What ``smc_step`` needs per period, evaluated once (``SMC_CONSTANTS``' layout): H, H A
     for sgn(v xi) = -1, 0, +1 and (HB)^-1 row-major, phi_i, k_i, flags and limits."""
-    values = {"h": design.h, "ha": np.stack([design.h @ a for a in design.model_matrices]),
-              "hb_inverse": design.hb_inverse, "phi": design.boundary_layer,
-              "gains": design.gains, "saturation": params.switching == "saturation",
-              "limit": params.force_limit_n, "from_scales": feedback.kernel_constants[0],
-              "d1": feedback.d1_m, "d2": feedback.d2_m, "period": feedback.period_s}
-    constants = np.zeros(SMC_CONSTANTS["size"])
-    for name, value in values.items():
-        value = np.asarray(value, dtype=float).ravel()
-        constants[SMC_CONSTANTS[name]:SMC_CONSTANTS[name] + value.size] = value
-    return constants
+    model = params.design_model
+    return layout_vector(SMC_CONSTANTS, {
+        "h": design.h, "ha": np.stack([design.h @ a for a in design.model_matrices]),
+        "hb_inverse": design.hb_inverse, "phi": design.boundary_layer, "gains": design.gains,
+        "saturation": params.switching == "saturation", "limit": params.force_limit_n,
+        "from_scales": params.feedback_source == "scales", "d1": model.d1_m, "d2": model.d2_m,
+        "period": period_s})
 
 
 class SlidingModeController:
@@ -366,7 +367,7 @@ class SlidingModeController:
         self._feedback.configure(params.feedback_source, params.design_model.d1_m,
                                  params.design_model.d2_m)
         self._excitation = ExcitationSignal(params.excitation)
-        self.constants = smc_constants(design, params, self._feedback)
+        self.constants = smc_constants(design, params, self.period_s)
         self.design, self.parameters = design, params
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
