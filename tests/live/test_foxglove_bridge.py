@@ -281,11 +281,17 @@ def baseline(tmp_path_factory):
 
 @pytest.mark.graph
 def test_no_client_can_touch_the_run_or_its_bag(baseline, tmp_path):
+    """The bridge runs at the normal CPU priority here. At its default, the idle one, it gets
+    only the CPU time the graph leaves over: on a loaded 2-core host it can match the plant's
+    writers only after this short run (CI: no state at all; here, with one busy process beside
+    the test: no state or clock, 953 commands), as it is meant to. What a client does to the
+    run is the same at either priority; that the idle bridge relays is the watching test's."""
     experiment, without = baseline
     with DomainLease() as lease:
         domain = lease.domain_id
     port = free_port()
-    bridge = subprocess.Popen([str(LIB / "foxglove_bridge"), "--port", str(port)],
+    bridge = subprocess.Popen([str(LIB / "foxglove_bridge"), "--port", str(port),
+                               "--cpu-priority", "normal"],
                               env=graph_environment(domain), stderr=subprocess.PIPE, text=True)
     stop, threads = threading.Event(), []
     try:
@@ -319,13 +325,17 @@ def test_no_client_can_touch_the_run_or_its_bag(baseline, tmp_path):
 
     recorded = set(recorded_states(with_bridge.bag))
     left, *staying = clients
+    def arrived(client: ProtocolClient, topic: str) -> list[tuple[int, bytes]]:
+        return client.messages.get(client.subscriptions[topic], [])
+
     for client in staying:  # whatever arrived is exactly what the bag holds, in step order
-        received = client.messages[client.subscriptions[contract.STATE_TOPIC]]
-        assert received and set(received) <= recorded
+        received = arrived(client, contract.STATE_TOPIC)
+        assert received, {topic: len(arrived(c, topic)) for c in clients for topic in topics}
+        assert set(received) <= recorded
         for topic in PER_STEP_TOPICS:
-            times = [t for t, _ in client.messages[client.subscriptions[topic]]]
+            times = [t for t, _ in arrived(client, topic)]
             assert times == sorted(times), topic  # (step 0 repeats: the plant's handshake)
-    assert 200 <= len(left.messages[left.subscriptions[contract.STATE_TOPIC]]) < experiment.steps
+    assert 200 <= len(arrived(left, contract.STATE_TOPIC)) < experiment.steps
 
 
 def recorded_states(bag: Path) -> list[tuple[int, bytes]]:
