@@ -543,7 +543,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--cpu-priority", choices=CPU_PRIORITIES, default="idle",
                    help="idle (default): the bridge runs on CPU time the graph leaves over, so "
                         "that it takes no core from the loop (on a fully loaded host the view "
-                        "stalls instead, and so do the answers to Foxglove's requests); "
+                        "stalls instead, and so do the answers to Foxglove's requests and its "
+                        "own stop); "
                         "normal: as any process")
     return p
 
