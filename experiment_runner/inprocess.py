@@ -124,12 +124,12 @@ def run_common_steps(k: int, stop: int, records: tuple, machine: EmulatedMachine
     is not finite) its state is put back and the loop returns that step. Only for the PDF and
     the SMC without an excitation, a sampled reference and a machine without disturbances.
     """
-    law_arguments = getattr(law, "kernel_arguments", None)
-    plant_arguments = (None if machine.disturbances is not None
-                       else machine.integrator.common_period_arguments())
-    if (law_arguments is None or plant_arguments is None
-            or type(reference) is not SampledTrajectory
-            or type(law) not in (pdf.PdfServo, smc.SlidingModeController)):
+    if (type(law) not in (pdf.PdfServo, smc.SlidingModeController)
+            or type(reference) is not SampledTrajectory or machine.disturbances is not None):
+        return k
+    law_arguments = law.kernel_arguments
+    plant_arguments = machine.integrator.common_period_arguments()
+    if law_arguments is None or plant_arguments is None:
         return k
     if isinstance(law, pdf.PdfServo):
         law_arguments = (PDF_LAW, *law_arguments)

@@ -694,20 +694,6 @@ static PyObject *py_common_cells(PyObject *self, PyObject *const *args, Py_ssize
     RETURN(PyBool_FromLong(holds));
 }
 
-static PyObject *py_common_period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    ARGUMENTS("common_period", 12);
-    Period p;
-    Py_ssize_t before_size = 0, after_size = 0;
-    int taken = 0;
-    const double *before = array(&v, args[0], "before", 'd', 1, 0, &before_size);
-    const double *after = array(&v, args[1], "after", 'd', 1, 0, &after_size);
-    period_arguments(&v, args + 2, &p);
-    if (require(before_size == 2 && after_size == 2, "the commands must have two forces"))
-        taken = common_period(before, after, &p);
-    RETURN(PyBool_FromLong(taken));
-}
-
 static PyObject *py_measure(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     ARGUMENTS("measure", 6);
@@ -950,9 +936,6 @@ static PyMethodDef methods[] = {
                         " order."),
     FUNCTION(common_cells, "common_cells(matrix, w, n, relevant, signs, series_width, z):"
                            " z = matrix @ w; whether the pattern holds throughout."),
-    FUNCTION(common_period, "common_period(before, after, maps, new_command, w, first, n,"
-                            " checked, relevant, signs, series_width, observed): one period"
-                            " in the common case, all or nothing; whether it was taken."),
     FUNCTION(measure, "measure(w, n, output, travel_limit_m, resolution_m, out): status."),
     FUNCTION(period_commands, "period_commands(f1, f2, limit_n, sent, delayed, commands)."),
     FUNCTION(common_machine_period, "common_machine_period(f1, f2, limit_n, sent, delayed,"

@@ -38,7 +38,8 @@ travel limit (the machine faults); a period the common case does not cover (noth
 The kernels (platform_sim/kernels.c): ``measure`` takes the measurement of the state (the
 scales rounded half to even to the resolution); ``period_commands`` the forces acting before
 and after the period's switch and the clipped command; ``common_machine_period`` is ``advance``
-in the common case (no disturbance, the integrator's ``common_period``), all or nothing."""
+in the common case (no disturbance: the kernel ``common_period`` on the integrator's
+``common_period_arguments``), all or nothing."""
 
 
 class PlantFault(RuntimeError):  # noqa: N818 (the contract's name)
@@ -206,7 +207,7 @@ class EmulatedMachine:
             commands = np.empty((3, 2))
             period_commands(f1, f2, self._force_limit_n, self._sent_commands_n, delayed,
                             commands)
-            self.integrator.advance_pieces(commands[0], commands[1], disturbance)
+            self.integrator.advance(commands[0], commands[1], disturbance)
             self._sent_commands_n[1] = self._sent_commands_n[0]
             self._sent_commands_n[0] = commands[2]
             status = self._measure_into(out)
@@ -234,11 +235,8 @@ class EmulatedMachine:
         """After ``common_machine_period`` was run to ``step_index`` outside this class (the
         in-process loop), with ``measured`` its last measurement: the machine's step and
         measurement move there."""
-        half = measured.size // 2
         self._step_index = step_index
-        self._measurement = PlatformMeasurement(
-            time_ns=step_index * self.period_ns, position=measured[:half].copy(),
-            velocity=measured[half:].copy(), applied_force_n=self.integrator.state[-2:].copy())
+        self._measurement = self.measured(MEASURED, measured.copy())
         return self._measurement
 
     def _measure_into(self, out: np.ndarray) -> int:

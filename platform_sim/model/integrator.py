@@ -28,9 +28,10 @@ each piece the command is constant. The substep
 length only bounds the cells and how finely held disturbances are sampled.
 
 The common case, a pattern that holds through all of a period's pieces, is the compiled kernel
-``common_period`` (platform_sim/kernels.c): one map per piece and its checks, all or nothing.
-Every map is applied by the kernel ``apply_map`` (rows summed in column order), so a period
-gives the same bits whichever path takes it.
+``common_period`` (platform_sim/kernels.c, called by the machine's ``common_machine_period``
+with ``common_period_arguments``): one map per piece and its checks, all or nothing. Every map
+is applied by the kernel ``apply_map`` (rows summed in column order), so a period gives the
+same bits whichever path takes it.
 """
 import contextlib
 import ctypes
@@ -43,7 +44,7 @@ import numpy as np
 import scipy
 import scipy.linalg
 
-from platform_sim._kernels import apply_map, common_cells, common_period
+from platform_sim._kernels import apply_map, common_cells
 
 
 def _openblas_thread_setters() -> list:
@@ -562,15 +563,8 @@ class PiecewiseExactIntegrator:
 
     def advance(self, before_switch: np.ndarray, after_switch: np.ndarray,
                 disturbance_per_substep: np.ndarray | None) -> None:
-        """One control period: the commands (2,) acting before and from ``switch_s``,
-        disturbances (substeps, nd) or None."""
-        if disturbance_per_substep is None and self._common_period(before_switch, after_switch):
-            return
-        self.advance_pieces(before_switch, after_switch, disturbance_per_substep)
-
-    def advance_pieces(self, before_switch: np.ndarray, after_switch: np.ndarray,
-                       disturbance_per_substep: np.ndarray | None) -> None:
-        """``advance`` piece by piece, through whatever events the period holds."""
+        """One control period, piece by piece through whatever events it holds: the commands
+        (2,) acting before and from ``switch_s``, disturbances (substeps, nd) or None."""
         w, first = self.work, self._command.start
         for (_, new_command, j), length_index in zip(self.pieces, self._piece_length_index,
                                                      strict=True):
@@ -580,9 +574,9 @@ class PiecewiseExactIntegrator:
             self._advance_piece(length_index)
 
     def common_period_arguments(self) -> tuple | None:
-        """The arguments of ``common_period`` after the two commands (before and after the
-        switch), for the current pattern; None where it does not apply (the pattern is to be
-        found from the state first)."""
+        """The arguments of the kernels' period (``common_machine_period``, ``common_steps``)
+        for the current pattern; None where it does not apply (the pattern is to be found from
+        the state first)."""
         if not self.friction_active:
             maps, relevant, signs = self._free_period, self._no_signs, self._no_signs
         elif self._current is None:
@@ -592,13 +586,6 @@ class PiecewiseExactIntegrator:
                                      self._current[1])
         return (maps, self._new_command, self.work, self._command.start, self.n_states,
                 self.friction_active, relevant, signs, self._series_width, self._observed)
-
-    def _common_period(self, before_switch, after_switch) -> bool:
-        """The period by ``common_period`` (no disturbance); False: nothing done."""
-        arguments = self.common_period_arguments()
-        return arguments is not None and common_period(
-            np.asarray(before_switch, dtype=float), np.asarray(after_switch, dtype=float),
-            *arguments)
 
     def _commit(self, z: np.ndarray) -> None:
         n = self.n_states

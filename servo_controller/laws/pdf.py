@@ -416,8 +416,11 @@ class PdfServo:
     def kernel_arguments(self) -> tuple[np.ndarray, ...] | None:
         """``pdf_step``'s arguments before the measurement (None with an excitation, which
         is computed per period outside the kernels)."""
-        if self.parameters.excitation.is_active:
-            return None
+        return None if self.parameters.excitation.is_active else self._step_arguments
+
+    @property
+    def _step_arguments(self) -> tuple[np.ndarray, ...]:
+        """``pdf_step``'s arguments before the measurement: state, constants, both filters."""
         return (self.state, self.constants, *self._torque_filter.kernel_arguments,
                 *self._notch.kernel_arguments)
 
@@ -430,6 +433,4 @@ class PdfServo:
         inputs = kernel_inputs(measurement, reference, self._excitation
                                if self.parameters.excitation.is_active else None)
         out = np.empty(2)
-        return kernel_forces(pdf_step(self.state, self.constants,
-                                      *self._torque_filter.kernel_arguments,
-                                      *self._notch.kernel_arguments, *inputs, out), out)
+        return kernel_forces(pdf_step(*self._step_arguments, *inputs, out), out)

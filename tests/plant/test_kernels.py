@@ -49,15 +49,17 @@ def test_wrong_arrays_are_refused_by_name():
     with pytest.raises(TypeError, match="takes 3 arguments"):
         _kernels.apply_map(matrix, w)
     maps, work, no_signs = np.ones((1, 3, 4)), np.ones(4), np.zeros(0, dtype=bool)
+
+    def machine_period(maps, new_command, first, n, series_width):
+        _kernels.common_machine_period(
+            0.0, 0.0, 1.0, np.zeros((2, 2)), False, maps, new_command, work, first, n, False,
+            no_signs, no_signs, series_width, np.empty(series_width - n),
+            np.zeros((16, max(n, 1))), 1.0, 1e-9, np.empty(16))
     for first, n, series_width in ((-7, 1, 1), (0, -1, 1)):  # would reach before an array
         with pytest.raises(ValueError, match="the period's maps, work vector"):
-            _kernels.common_period(np.zeros(2), np.zeros(2), maps, np.ones(1, dtype=bool), work,
-                                   first, n, False, no_signs, no_signs, series_width,
-                                   np.empty(series_width - n))
+            machine_period(maps, np.ones(1, dtype=bool), first, n, series_width)
     with pytest.raises(ValueError, match="the period's maps, work vector"):  # no piece
-        _kernels.common_period(np.zeros(2), np.zeros(2), np.ones((0, 3, 4)),
-                               np.ones(0, dtype=bool), work, 2, 1, False, no_signs, no_signs,
-                               2, np.empty(1))
+        machine_period(np.ones((0, 3, 4)), np.ones(0, dtype=bool), 2, 1, 2)
     filters = (np.ones(1), np.ones(1), np.zeros((0, 2)), np.zeros(2)) * 2
     measured = np.zeros(len(contract.STATE_JOINTS))
     with pytest.raises(ValueError, match="the PDF's state, constants or filters do not fit"):
