@@ -316,6 +316,8 @@ class PlantNode(Node):
                   "drive_state": drives.state, "servo_enabled": drives.enabled,
                   "alarm": drives.cause or "none", "paused": self.paused,
                   "finished": self.protocol.finished, "loop_wall_s": self.loop_wall_s,
+                  # DDS readers matched with the states (each costs every step's write)
+                  "state_readers": self.state_pub.get_subscription_count(),
                   **dict(self.protocol.counts)}
         status = messages.status("platform_sim: drives", contract.PLANT_HARDWARE_ID, level,
                                  text, values)

@@ -279,21 +279,55 @@ def baseline(tmp_path_factory):
     return experiment, run_experiment(experiment, bag, options=RunOptions(show_progress=False))
 
 
+def _release_once_watched(port: int, stop: threading.Event, failures: list) -> None:
+    """Release a run held at step 1 (``loop.pause_at_step``) through the bridge's parameters
+    once the plant's diagnostics count a second reader of its states (the controller's, then
+    the bridge's): DDS matches a third participant on its own time, and the loop waits for
+    no viewer, so without the hold a short run can end before the bridge sees it (CI: a
+    client got no state; another run: 185 of 1750 from step 1565 on)."""
+    try:
+        client = ProtocolClient(port)
+        try:
+            client.wait_for(lambda: contract.DIAGNOSTICS_TOPIC in client.channels, 30,
+                            "channels")
+            diagnostics = client.subscribe(contract.DIAGNOSTICS_TOPIC)
+
+            def watched() -> bool:
+                for _, data in client.messages.pop(diagnostics, []):
+                    for status in decode(client.channels[contract.DIAGNOSTICS_TOPIC],
+                                         data).status:
+                        values = {pair.key: pair.value for pair in status.values}
+                        if values.get("paused") == "True" and \
+                                int(values.get("state_readers", 0)) >= 2:
+                            return True
+                return stop.is_set()
+            client.wait_for(watched, 60, "the plant to count the bridge's reader")
+            if not stop.is_set():
+                client.set_parameters({"/platform_sim.loop.pause_at_step": 0})
+        finally:
+            client.close()
+    except Exception as exc:  # noqa: BLE001 (re-raised by the test)
+        failures.append(exc)
+
+
 @pytest.mark.graph
 def test_no_client_can_touch_the_run_or_its_bag(baseline, tmp_path):
-    """The bridge runs at the normal CPU priority here. At its default, the idle one, it gets
-    only the CPU time the graph leaves over: on a loaded 2-core host it can match the plant's
-    writers only after this short run (CI: no state at all; here, with one busy process beside
-    the test: no state or clock, 953 commands), as it is meant to. What a client does to the
-    run is the same at either priority; that the idle bridge relays is the watching test's."""
+    """The run is held at step 1 until the bridge reads the plant's states
+    (``_release_once_watched``), and the bridge runs at the normal CPU priority: at its
+    default, the idle one, it gets only the CPU time the graph leaves over, and a loaded
+    2-core host can leave it too little to relay this short run (here, with one busy process
+    beside the test: no state or clock, 953 commands). What a client does to the run is the
+    same at either priority; that the idle bridge relays is the watching test's."""
     experiment, without = baseline
+    held = experiment.to_dict()
+    held["plant"]["loop.pause_at_step"] = 1
     with DomainLease() as lease:
         domain = lease.domain_id
     port = free_port()
     bridge = subprocess.Popen([str(LIB / "foxglove_bridge"), "--port", str(port),
                                "--cpu-priority", "normal"],
                               env=graph_environment(domain), stderr=subprocess.PIPE, text=True)
-    stop, threads = threading.Event(), []
+    stop, threads, failures = threading.Event(), [], []
     try:
         clients = [ProtocolClient(port) for _ in range(5)]
         for client in clients:
@@ -304,10 +338,12 @@ def test_no_client_can_touch_the_run_or_its_bag(baseline, tmp_path):
             stalled.subscribe(topic)
         threads = [threading.Thread(target=_reader, args=(c, stop, 200 if i == 0 else None))
                    for i, c in enumerate(clients)]
+        threads.append(threading.Thread(target=_release_once_watched,
+                                        args=(port, stop, failures)))
         for thread in threads:
             thread.start()
-        with_bridge = run_experiment(experiment, tmp_path / "bag", options=RunOptions(
-            show_progress=False, domain_id=domain))
+        with_bridge = run_experiment(Experiment.from_dict(held), tmp_path / "bag",
+                                     options=RunOptions(show_progress=False, domain_id=domain))
     finally:
         stop.set()
         for thread in threads:
@@ -318,16 +354,17 @@ def test_no_client_can_touch_the_run_or_its_bag(baseline, tmp_path):
         except subprocess.TimeoutExpired:
             bridge.kill()
             bridge.wait()
+    assert not failures, failures
     assert bridge.returncode == 0, bridge.stderr.read()
     assert with_bridge.steps == experiment.steps
     topics = (*PER_STEP_TOPICS, contract.TRAJECTORY_TOPIC)
     assert payload_digests(with_bridge.bag, topics) == payload_digests(without.bag, topics)
 
-    recorded = set(recorded_states(with_bridge.bag))
-    left, *staying = clients
     def arrived(client: ProtocolClient, topic: str) -> list[tuple[int, bytes]]:
         return client.messages.get(client.subscriptions[topic], [])
 
+    recorded = set(recorded_states(with_bridge.bag))
+    left, *staying = clients
     for client in staying:  # whatever arrived is exactly what the bag holds, in step order
         received = arrived(client, contract.STATE_TOPIC)
         assert received, {topic: len(arrived(c, topic)) for c in clients for topic in topics}
