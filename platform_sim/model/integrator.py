@@ -13,7 +13,10 @@ while it stays within the static capacity. Hence:
   and sticking are exact, whatever the stiffness and the substep length: no chatter, no creep.
 - a load that changes sign is a kink of ``|load|``: the integrator steps to the last cell
   boundary before it, then through the cell that contains it with the old pattern plus a
-  correction for the friction after the kink (``kink_integrals``).
+  correction for the friction after the kink (``kink_integrals``). So is a load that dips
+  through zero and back within one cell (the same sign at both ends, so no end of a map
+  shows it): the loads are guarded like the contact signals (``GUARD_REACH``), and a cell
+  whose guard fires gets the correction for the part of it between the two zeros.
 - a contact that stops, reverses or breaks away: the cell in which it happens is followed
   exactly. Within it the state is the pattern's Taylor series in time (``taylor_terms``
   terms, to rounding), the first sign change of a sliding velocity, a stick slack or a load
@@ -163,27 +166,42 @@ GAUSS_LEGENDRE_3 = tuple(zip(*np.polynomial.legendre.leggauss(3), strict=True))
 
 
 def kink_integrals(start: float, start_rate: float, end: float, end_rate: float,
-                   duration_s: float) -> tuple[float, float, float]:
-    """``I_m = int_tau^c (c - t)^(m-1) / (m-1)! |load(t)| dt``, m = 1, 2, 3, after a crossing.
+                   duration_s: float) -> tuple[float, float, float] | None:
+    """``I_m = int (c - t)^(m-1) / (m-1)! |load(t)| dt``, m = 1, 2, 3, over the part of the
+    cell ``[0, c]`` in which the load has left the sign it starts with: after its crossing
+    ``tau`` (a sign change), or between the two zeros of a dip through zero and back (the
+    same sign at both ends). None if the load keeps its sign throughout.
 
     Notes
     -----
-    The load over the cell ``[0, c]`` is the cubic Hermite interpolant of its values and rates
-    at both ends; its zero tau by Newton from the linear estimate; the integrals by 3-point
-    Gauss-Legendre quadrature on ``[tau, c]`` (exact for these degree-5 integrands).
+    The load over the cell is the cubic Hermite interpolant of its values and rates at both
+    ends; a crossing by Newton from the linear estimate; a dip is the cubic's minimum below
+    zero, its zeros by safeguarded Newton either side of it; the integrals by 3-point
+    Gauss-Legendre quadrature on the part (exact for these degree-5 integrands).
     """
     c = duration_s
     a0, a1 = start, c * start_rate
     a2 = -3.0 * start - 2.0 * c * start_rate + 3.0 * end - c * end_rate
     a3 = 2.0 * start + c * start_rate - 2.0 * end + c * end_rate
-    s = start / (start - end)
-    for _ in range(3):
-        slope = (3.0 * a3 * s + 2.0 * a2) * s + a1
-        if slope == 0.0:
-            break
-        s = min(1.0, max(0.0, s - (((a3 * s + a2) * s + a1) * s + a0) / slope))
-    half, middle = 0.5 * (1.0 - s), 0.5 * (1.0 + s)
-    sign_after = c * half if end > 0.0 else -c * half
+    cubic = (a0, a1, a2, a3)
+    if (start > 0.0) != (end > 0.0):
+        low, high = start / (start - end), 1.0
+        for _ in range(3):
+            slope = (3.0 * a3 * low + 2.0 * a2) * low + a1
+            if slope == 0.0:
+                break
+            low = min(1.0, max(0.0, low - (((a3 * low + a2) * low + a1) * low + a0) / slope))
+        after = 1.0 if end > 0.0 else -1.0
+    else:
+        kept = 1.0 if start > 0.0 else -1.0  # the sign at both ends
+        bottom = _cubic_minimum(tuple(kept * a for a in cubic))
+        if bottom is None:
+            return None
+        low = _cubic_zero(cubic, 0.0, bottom)
+        high = _cubic_zero(cubic, bottom, 1.0)
+        after = -kept
+    half, middle = 0.5 * (high - low), 0.5 * (high + low)
+    sign_after = c * half if after > 0.0 else -c * half
     i1 = i2 = i3 = 0.0
     for node, weight in GAUSS_LEGENDRE_3:
         t = middle + half * node
@@ -193,6 +211,44 @@ def kink_integrals(start: float, start_rate: float, end: float, end_rate: float,
         i2 += value * rest
         i3 += value * rest * rest * 0.5
     return i1, i2, i3
+
+
+def _cubic_minimum(cubic: tuple) -> float | None:
+    """Where ``sum_k a_k s^k`` has its least value in (0, 1), if that value is below zero."""
+    a0, a1, a2, a3 = cubic
+    stationary = np.roots([3.0 * a3, 2.0 * a2, a1]) if (a3 or a2) else np.zeros(0)
+    inside = [float(s.real) for s in stationary
+              if abs(s.imag) <= 1e-12 * max(1.0, abs(s.real)) and 0.0 < s.real < 1.0]
+    lowest = min(inside, default=None, key=lambda s: ((a3 * s + a2) * s + a1) * s + a0)
+    if lowest is None or not ((a3 * lowest + a2) * lowest + a1) * lowest + a0 < 0.0:
+        return None
+    return lowest
+
+
+def _cubic_zero(cubic: tuple, low: float, high: float) -> float:
+    """The zero of ``sum_k a_k s^k`` in ``[low, high]``, where it changes sign, to rounding
+    (Newton, bisecting where a step would leave the bracket)."""
+    a0, a1, a2, a3 = cubic
+
+    def value(s: float) -> float:
+        return ((a3 * s + a2) * s + a1) * s + a0
+
+    rising = value(high) > value(low)
+    s = 0.5 * (low + high)
+    for _ in range(60):
+        f = value(s)
+        if f == 0.0:
+            return s
+        if (f > 0.0) == rising:
+            high = s
+        else:
+            low = s
+        slope = (3.0 * a3 * s + 2.0 * a2) * s + a1
+        newton = s - f / slope if slope != 0.0 else low - 1.0
+        s = newton if low < newton < high else 0.5 * (low + high)
+        if high - low <= 1e-15:
+            break
+    return s
 
 
 MAX_EVENTS_PER_CELL = 64
@@ -307,8 +363,9 @@ def dip_root(coefficients: list, sign: float, span: float, horizon: float,
 
 
 GUARD_REACH = 2.0
-"""A contact signal (sliding velocity, stick slack) that dips through zero and back within a
-cell must be followed through the cell's events. With a rate monotone over the cell it can only
+"""A signal (sliding velocity, load, stick slack) that dips through zero and back within a
+cell must be followed through the cell: a contact signal through its events, a load by the
+kink correction of its dip. With a rate monotone over the cell it can only
 if it heads for zero at the cell's start and leaves it at the end, and both ends are within the
 rate times the cell of zero (their reach); this is twice that, a margin for rates that are not
 monotone. The maps give, at each cell boundary, ``value -+ reach rate`` (the clearances on
@@ -322,8 +379,9 @@ class Pattern:
     ``generator``: ``X' = generator w``; ``observation``: ``observed = observation w``;
     ``jump``: the friction change per unit |load| when a load changes sign; ``stuck``,
     ``signs``: the pattern. Built at first use: ``maps[length][k - 1]``, the map over k cells
-    of that piece length, to ``[X, observed]`` and the clearances of the pattern's contact
-    signals (sliding velocities, stick slacks) at the cell boundaries 0..k (``GUARD_REACH``);
+    of that piece length, to ``[X, observed]`` and the clearances of the pattern's signals
+    (``guarded``: the sliding velocities, loads and stick slacks that matter to it) at the
+    cell boundaries 0..k (``GUARD_REACH``);
     ``kink[:, 3 l:3 l + 3]``, the state and observation change per unit ``I_1, I_2, I_3``
     when load l changes sign; ``series``: ``[X(t), observed(t)] = sum_k t^k (series w)[k]``,
     the map's Taylor coefficients, accurate for t up to 1 / ``radius`` (at least the spectral
@@ -341,6 +399,7 @@ class Pattern:
     series_magnitude: np.ndarray | None = None  # |series|: the coefficients' rounding
     radius: float = 0.0
     period_maps: np.ndarray | None = None  # the map over all cells of each piece, stacked
+    guarded: np.ndarray | None = None  # the signals (observed indices) of the clearance rows
 
 
 class PiecewiseExactIntegrator:
@@ -366,7 +425,9 @@ class PiecewiseExactIntegrator:
     short by ``Delta_l |load_l(t)|`` after tau (``Delta_l = -2 sgn(s) D_l`` through B_f,
     projected on the constraints); the cell's end is corrected by
     ``int_tau^c e^{A (c - t)} Delta_l |load_l(t)| dt ~ sum_m A^(m-1) Delta_l I_m``
-    (``kink_integrals``), an error of order ``(omega c)^3`` of the kink's effect.
+    (``kink_integrals``), an error of order ``(omega c)^3`` of the kink's effect; a load that
+    dips through zero and back between tau_1 and tau_2 in one cell likewise, with the integral
+    over ``[tau_1, tau_2]``.
     """
 
     def __init__(self, plant: LinearPlant, time_constant_s: float, period_s: float, substeps: int,
@@ -394,8 +455,6 @@ class PiecewiseExactIntegrator:
         self._load_rows = np.hstack([plant.friction_load, np.zeros((nl, 2))])
         self._rates = slice(n + self.n_signed, n + self.n_signed + nl)
         self._series_width = n + self.n_signed + nl  # [X, observed]
-        self._contact_signals = np.r_[0:ns, ns + nl:ns + nl + 2 * ns]
-        self._contact_signal_mask = np.isin(np.arange(self.n_signed), self._contact_signals)
         self.friction_active = bool(np.any(plant.friction_base)
                                     or np.any(plant.friction_load_gain))
         self._stuck_sets = {}  # per stuck set: the key prefix and the signs that matter
@@ -526,9 +585,9 @@ class PiecewiseExactIntegrator:
             pattern.kink = np.hstack([np.vstack([columns, observation[:, :n] @ columns])
                                       for columns in (np.column_stack([d, a @ d, a @ a @ d])
                                                       for d in pattern.jump.T)])
-            # Clearances of the contact signals at each cell boundary (see ``GUARD_REACH``).
-            relevant = self._stuck_sets[tuple(pattern.stuck.tolist())][2][self._contact_signals]
-            signals = self._contact_signals[relevant]
+            # Clearances of the pattern's signals at each cell boundary (see ``GUARD_REACH``).
+            signals = self._stuck_sets[tuple(pattern.stuck.tolist())][2].nonzero()[0]
+            pattern.guarded = signals
             guards = observation[signals] * np.where(pattern.signs[signals], 1.0, -1.0)[:, None]
             rates = guards[:, :n] @ generator
             held = guards.copy()
@@ -603,13 +662,12 @@ class PiecewiseExactIntegrator:
         """Advance up to ``remaining`` cells with the exact maps; the cells taken.
 
         Steps to the end, or to the last cell boundary before the first change of pattern
-        (located by linear interpolation, then halving), or through the next cell: with the
-        kink correction if only loads change sign in it, else through its events.
+        (located by linear interpolation, then halving), or through the next cell
+        (``_advance_cell``).
         The current pattern is kept while its maps hold (the common case: one matvec).
         """
-        w, n, ns, nl, n_signed = (self.work, self.n_states, self.n_sliding, self.n_loads,
-                                  self.n_signed)
-        stuck, prefix, relevant, slack_positive, kink_loads = self._stuck_set
+        w, n, n_signed = self.work, self.n_states, self.n_signed
+        stuck, prefix, relevant, slack_positive, _ = self._stuck_set
         if self._current is None:
             signs = (self._observed[:n_signed] > 0.0) & relevant | slack_positive  # slack > 0
             body = signs.tobytes()
@@ -636,34 +694,18 @@ class PiecewiseExactIntegrator:
                 return self._commit_checked(length_index, taken, z)
             taken //= 2
         self._current = body, signs, pattern
-        z = self._apply(maps[0])
-        end_signs = (z[n:n + n_signed] > 0.0) & relevant
-        contact_change = end_signs != signs
-        changes = contact_change.tolist()  # any() of a short list is cheaper in Python
-        if any(changes[:ns]) or any(changes[ns + nl:]):
-            self._advance_events(self._cell_s[length_index])
-            return 1
-        loads = (contact_change[ns:ns + nl] & kink_loads).nonzero()[0]
-        if loads.size:
-            z = z.copy()
-            z[:self._series_width] += self._kink_correction(pattern, loads, z, length_index)
-        taken = self._commit_checked(length_index, 1, z)
-        if self._current[2] is pattern:  # the loads' new signs: a new pattern (unless the
-            self._current = None  # cell went through its events, which set it)
-        return taken
+        return self._advance_cell(length_index)
 
     def _commit_checked(self, length_index: int, cells: int, z: np.ndarray) -> int:
         """Commit ``z``, the end of ``cells`` cells of the current pattern with the clearances
-        at their boundaries (a map's last rows), unless a contact signal may dip through zero
-        within a cell (``GUARD_REACH``) or is below zero at a boundary: then step to that
-        cell, and through its events. The cells taken."""
+        at their boundaries (a map's last rows), unless a signal may dip through zero within a
+        cell (``GUARD_REACH``) or is below zero at a boundary: then step to that cell, and
+        through it (``_advance_cell``). The cells taken."""
         clearances = z[self._series_width:]
         if float(np.minimum.reduce(clearances)) > 0.0:  # np.min: the common case
             self._commit(z)
             return cells
-        arriving, leaving = clearances.reshape(cells + 1, 2, -1).transpose(1, 0, 2)
-        unsafe = (((leaving[:-1] < 0.0) & (arriving[1:] < 0.0))
-                  | (arriving[1:] + leaving[1:] < 0.0)).any(axis=1).nonzero()[0]
+        unsafe = self._unsafe(clearances, cells).any(axis=1).nonzero()[0]
         if not unsafe.size:
             self._commit(z)
             return cells
@@ -671,19 +713,54 @@ class PiecewiseExactIntegrator:
         if first:
             self._commit(self._apply(self._current[2].maps[length_index][first - 1]))
             return first
-        self._advance_events(self._cell_s[length_index])
+        return self._advance_cell(length_index)
+
+    @staticmethod
+    def _unsafe(clearances: np.ndarray, cells: int) -> np.ndarray:
+        """(cells, signals): whether each signal may dip through zero within each cell, or is
+        below zero at its end (the clearances at the cells' boundaries, ``GUARD_REACH``)."""
+        arriving, leaving = clearances.reshape(cells + 1, 2, -1).transpose(1, 0, 2)
+        return (((leaving[:-1] < 0.0) & (arriving[1:] < 0.0))
+                | (arriving[1:] + leaving[1:] < 0.0))
+
+    def _advance_cell(self, length_index: int) -> int:
+        """One cell of the current pattern: through its events if a contact signal changes
+        sign in it or may dip through zero (``GUARD_REACH``); else by its map, with the kink
+        correction of each friction load that changes sign in it or dips through zero and
+        back. 1, the cells taken."""
+        n, ns, nl, n_signed = self.n_states, self.n_sliding, self.n_loads, self.n_signed
+        relevant, kink_loads = self._stuck_set[2], self._stuck_set[4]
+        body, signs, pattern = self._current
+        z = self._apply(pattern.maps[length_index][0])
+        change = ((z[n:n + n_signed] > 0.0) & relevant) != signs
+        loads = np.zeros(n_signed, dtype=bool)
+        loads[ns:ns + nl] = True
+        unsafe = np.zeros(n_signed, dtype=bool)
+        unsafe[pattern.guarded] = self._unsafe(z[self._series_width:], 1)[0]
+        if ((change | unsafe) & ~loads).any():
+            self._advance_events(self._cell_s[length_index])
+            return 1
+        kinked = ((change | unsafe)[ns:ns + nl] & kink_loads).nonzero()[0]
+        if kinked.size:
+            z = z.copy()
+            z[:self._series_width] += self._kink_correction(pattern, kinked, z, length_index)
+        self._commit(z)
+        if change.any():  # the loads' new signs: a new pattern
+            self._current = None
         return 1
 
     def _kink_correction(self, pattern: Pattern, loads: np.ndarray, z: np.ndarray,
                          length_index: int) -> np.ndarray:
-        """The correction of one cell's end for the loads that changed sign within it."""
+        """The correction of one cell's end for the loads that left their sign within it
+        (``kink_integrals``; a load that turns out to keep it adds nothing)."""
         ns, rate = self.n_sliding, self._rates.start - self.n_states
         start, end = self._observed, z[self.n_states:self._series_width]
         cell = self._cell_s[length_index]
         integrals = []
         for load in loads.tolist():
             integrals += kink_integrals(float(start[ns + load]), float(start[rate + load]),
-                                        float(end[ns + load]), float(end[rate + load]), cell)
+                                        float(end[ns + load]), float(end[rate + load]),
+                                        cell) or (0.0, 0.0, 0.0)
         columns = (3 * loads[:, None] + np.arange(3)).ravel()
         return pattern.kink[:, columns] @ np.array(integrals)
 
@@ -713,7 +790,7 @@ class PiecewiseExactIntegrator:
             rounding = ROUNDING * (pattern.series_magnitude @ np.abs(self.work)).reshape(
                 -1, self._series_width)
             found = []
-            for signal in (changed | self._contact_signal_mask & relevant).nonzero()[0].tolist():
+            for signal in (changed | relevant).nonzero()[0].tolist():
                 root = first_root if changed[signal] else dip_root
                 at = root(coefficients[:, n + signal].tolist(), 1.0 if signs[signal] else -1.0,
                           chunk, horizon, rounding[:, n + signal].tolist())

@@ -265,3 +265,57 @@ def test_the_event_root_finder_returns_the_first_root_to_rounding():
     assert dip_root(touching, 1.0, 1.0, 1.0) == pytest.approx(0.45, abs=1e-15)
     assert dip_root(np.polynomial.polynomial.polyfromroots([0.4j, -0.4j]).real.tolist(),
                     1.0, 1.0, 1.0) is None
+
+
+def test_a_load_that_crosses_zero_twice_within_a_period_has_both_kinks_located():
+    """The analytical platform sliding forward with its yaw (the load of the k_r |xi| and
+    k_m |xi| friction terms) oscillating at its 198 Hz mode about an offset just smaller than
+    the amplitude: every 5 ms the yaw dips below zero for 0.3 ms and comes back within one
+    period, so it has the same sign at both ends of that period. Against LSODA with both
+    crossings located as events: travel within 1e-9 m, yaw within 1e-10 rad (the ends' signs
+    alone leave 2.6e-8 m)."""
+    delay_s, steps, offset_rad = 3e-4, 200, 2e-6
+    params = PlatformParameters(travel_limit_m=1.0)
+    machine = EmulatedMachine("analytical", params, DriveParameters(computation_delay_s=delay_s),
+                              PERIOD_S)
+    plant, model, n = machine.model.linear_plant, machine.model, machine.model.n_states
+    tau = machine.drive.current_loop_time_constant_s
+    stiffness = -plant.state[3, 2]  # (-k_e) / Iz, s^-2
+    inertia = params.d2_m / plant.force[3, 1]
+    # A travel force that holds the speed against Coulomb friction, a torque for the offset.
+    force = np.linalg.solve([[1.0, 1.0], [-params.d1_m, params.d2_m]],
+                            [params.weight_n * params.mu_s, offset_rad * stiffness * inertia])
+    machine.reset(initial_position={"platform_yaw": 2.02 * offset_rad},
+                  initial_velocity={"platform_y": 0.05})
+    integrator = machine.integrator
+    integrator.state[n:] = force  # the current loop already at the held force
+    state = integrator.state.copy()
+    jacobian = current_loop_augmented(plant, tau)[0]
+
+    def rhs(_t, x, held):
+        return np.concatenate([model.derivative(x[:n], x[n:]), (held - x[n:]) / tau])
+
+    def yaw_crossing(_t, x, _held):
+        return x[2]
+    yaw_crossing.terminal = True
+
+    crossings, expected, sampled = [], [], []
+    for k in range(steps):
+        integrator.advance(force, force, None)
+        sampled.append(integrator.state.copy())
+        t, end = k * PERIOD_S, (k + 1) * PERIOD_S
+        while t < end:
+            solution = solve_ivp(rhs, (t, end), state, method="LSODA", rtol=1e-10, atol=1e-13,
+                                 args=(force,), events=yaw_crossing, jac=lambda *_: jacobian)
+            state, t = solution.y[:, -1], solution.t[-1]
+            if solution.t_events[0].size and t < end:  # restart just past the kink
+                crossings.append(t)
+                solution = solve_ivp(rhs, (t, t + 1e-12), state, method="LSODA", rtol=1e-10,
+                                     atol=1e-13, args=(force,), jac=lambda *_: jacobian)
+                state, t = solution.y[:, -1], solution.t[-1]
+        expected.append(state.copy())
+    periods = np.floor(np.array(crossings) / PERIOD_S).astype(int)
+    assert len(crossings) >= 60 and np.count_nonzero(np.diff(periods) == 0) >= 20, crossings
+    output = integrator.output[[Y, YAW]]
+    error = np.abs((np.array(sampled) - np.array(expected)) @ output.T)
+    assert error[:, 0].max() < 1e-9 and error[:, 1].max() < 1e-10, error.max(axis=0)
