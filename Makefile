@@ -8,10 +8,14 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-# Re-install when the project's metadata, its compiled kernels or its ament layout (copied into
-# the venv: wrappers, package.xml, launch files) changes; editable, so Python edits need no
-# re-install.
-$(STAMP): pyproject.toml hatch_build.py platform_sim/kernels.c $(shell find ros -type f)
+# The modules Cython compiles (hatch_build.COMPILED) and their .pxd files.
+COMPILED := $(shell sed -n 's/^    "\(.*\.py\)",$$/\1/p' hatch_build.py)
+TYPED := $(COMPILED) $(COMPILED:.py=.pxd) servo_controller/laws/common.pxd
+
+# Re-install when the project's metadata, a compiled module or its ament layout (copied into
+# the venv: wrappers, package.xml, launch files) changes; editable, so other Python edits need
+# no re-install (a compiled module's .so shadows its .py until it is rebuilt).
+$(STAMP): pyproject.toml hatch_build.py $(wildcard $(TYPED)) $(shell find ros -type f)
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (Python 3.11 is required)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip

@@ -160,17 +160,43 @@ def decode_us(count: int = 20000) -> dict[str, float]:
     return out
 
 
+KIND_SECONDS = 2.0
+"""Simulated seconds of each experiment kind of (c)'s table."""
+
+
+def experiment_kinds() -> dict[str, Experiment]:
+    """The in-process runs users make most: the cyclic 30 mm move and a 1 mm step response
+    (stick-slip once the platform settles), with either law, on either plant."""
+    moves = {"cyclic": {"profile": "cyclic", "amplitude_m": 0.03, "cycles": 1,
+                        "duration_s": KIND_SECONDS},
+             "step": {"profile": "step", "amplitude_m": 0.001, "start_s": 0.05,
+                      "settle_s": KIND_SECONDS - 0.05}}
+    return {f"{law} {fidelity} {move}": Experiment.from_dict({
+        "name": "bench", "controller": law, "plant": {"fidelity": fidelity},
+        "trajectory": trajectory})
+        for law in ("pdf", "smc") for fidelity in ("high_fidelity", "analytical")
+        for move, trajectory in moves.items()}
+
+
 def in_process_costs(e: Experiment) -> dict:
-    """(c): the in-process step and the plant alone, in us and in 16x16 matvecs."""
+    """(c): the in-process step (the 20 s experiment and each kind of ``experiment_kinds``)
+    and the plant alone, in us and in 16x16 matvecs timed in the same run."""
     print("(c) in-process and the plant alone ...", flush=True)
     start = time.perf_counter()
     run_in_process(e)
     step_us = (time.perf_counter() - start) / e.steps * 1e6
+    kinds = {}
+    for name, kind in experiment_kinds().items():
+        start = time.perf_counter()
+        run_in_process(kind)
+        kinds[name] = (time.perf_counter() - start) / kind.steps * 1e6
     matvec = matvec_us()
     plant = {f: plant_alone_us(f) for f in ("analytical", "high_fidelity")}
     return {"c_in_process_us": step_us, "matvec_us": matvec, "plant_alone_us": plant,
+            "kinds_us": kinds,
             "in_matvecs": {"in_process": step_us / matvec,
-                           **{f"plant_alone_{f}": us / matvec for f, us in plant.items()}}}
+                           **{f"plant_alone_{f}": us / matvec for f, us in plant.items()},
+                           **{f"kind {name}": us / matvec for name, us in kinds.items()}}}
 
 
 def _median(values: list[float]) -> float:

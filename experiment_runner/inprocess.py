@@ -5,22 +5,33 @@ For sweeps, design studies and tests. It performs exactly the computation of the
 through the messages), so a graph run's bag and an in-process run of one experiment agree to the
 last bit; the tests hold both to that, alarms, e-stops and resets included. Where the graph's
 runner stops at the first alarm, this run goes on (drives disabled, or zero force) to its last
-step and lists the drive and alarm changes as its diagnostics. The steps in which nothing but
-arithmetic happens run in one compiled loop of the kernels the nodes call once a period
-(``run_common_steps``); every other step goes through the nodes' own objects.
+step and lists the drive and alarm changes as its diagnostics.
+
+Each step is one period of the objects the nodes step: the reference's sample, the law's period
+(``LawPeriod.step``), the servo alarms' ``passes``, the drives' ``period`` (and the machine's in
+it). For the laws we ship, ``run_steps`` takes them, compiled with them (this module is typed by
+``inprocess.pxd``); a user's law goes through ``ServoAlarms.command`` and ``Drives.advance`` with
+the measurement and reference objects, as the controller and plant nodes do.
 """
 from collections.abc import Callable, Iterable, Mapping
 
+import cython
 import numpy as np
 
 from experiment_runner.bag.reader import DiagnosticEntry, ReferenceTrajectory, RunRecord
 from experiment_runner.experiment import Experiment
-from platform_sim._kernels import STATUS, common_steps
-from platform_sim.drive_state import SATURATION_THRESHOLD, Drives
-from platform_sim.machine import EmulatedMachine
-from servo_controller.laws import pdf, smc
+from platform_sim.drive_state import Drives
+from platform_sim.machine import MEASURED
 from servo_controller.laws.alarms import ServoAlarms
-from servo_controller.reference import SampledTrajectory
+from servo_controller.laws.common import FORCES, check_reference, kernel_forces
+from servo_controller.reference import ReferenceSample, SampledTrajectory
+
+if cython.compiled:  # at C level (the .pxd files' declarations)
+    from cython.cimports.servo_controller.laws.common import LawPeriod
+    from cython.cimports.servo_controller.reference import sample_reference
+else:
+    from servo_controller.laws.common import LawPeriod
+    from servo_controller.reference import sample_reference
 
 PROGRESS_STEPS = 1000
 """Steps between two calls of a run's progress callback."""
@@ -44,9 +55,9 @@ def run_in_process(experiment: Experiment,
 
     ``drive_events``: step -> names of DRIVE_EVENTS, applied in order before that step's command
     is computed (so they act on it and on the plant's advance to the next step).
-    ``compiled_loop``: take the steps in which only arithmetic happens in one compiled loop
-    (``run_common_steps``); False takes every step through the Python objects, one kernel call
-    at a time as the graph's nodes do: the same record, bit for bit, several times slower.
+    ``compiled_loop``: step the laws we ship in ``run_steps``; False takes every step through
+    ``ServoAlarms.command`` and ``Drives.advance`` with the measurement and reference objects,
+    as the graph's nodes do: the same record, bit for bit, several times slower.
     """
     if experiment.spec is None:
         raise ValueError(f"controller: {experiment.controller!r} runs only in the graph")
@@ -68,32 +79,20 @@ def run_in_process(experiment: Experiment,
     applied = np.empty((steps, 2))
     command = np.empty((steps, 2))
     records = (time_ns, position, velocity, applied, command)
+    run = (run_steps if compiled_loop and isinstance(getattr(law, "law", None), LawPeriod)
+           and type(reference) is SampledTrajectory else run_objects)
     diagnostics: list[DiagnosticEntry] = []
     seen = (drives.description, alarms.alarm)
-    sample, guarded, advance = reference.sample, alarms.command, drives.advance
     k = 0
     while k < steps:
-        if compiled_loop and k not in events:  # common steps to the next event or report
-            stop = min([steps, (k // PROGRESS_STEPS + 1) * PROGRESS_STEPS]
-                       + [e for e in events if e > k])
-            reached = run_common_steps(k, stop, records, machine, drives, law, alarms, reference)
-            if reached > k:
-                m, k = machine.measurement, reached
-                if progress is not None and k % PROGRESS_STEPS == 0:
-                    progress(k, steps)
-                if k == stop:
-                    continue
-            # else step k is one for Python (the loop has just given it back: no retry)
-        time_ns[k], position[k], velocity[k], applied[k] = (m.time_ns, m.position, m.velocity,
-                                                            m.applied_force_n)
         for name in events.get(k, ()):
             DRIVE_EVENTS[name](drives, alarms)
-        command[k] = guarded(law, m, sample(m.time_ns))
-        m = advance(command[k])
+        stop = k + 1 if k in events else min(
+            [steps, (k // PROGRESS_STEPS + 1) * PROGRESS_STEPS] + [e for e in events if e > k])
+        k = run(k, stop, records, drives, law, alarms, reference)
         if (drives.description, alarms.alarm) != seen:
             seen = (drives.description, alarms.alarm)
-            diagnostics.append(_entry(m.time_ns, drives, alarms))
-        k += 1
+            diagnostics.append(_entry(machine.time_ns, drives, alarms))
         if progress is not None and k % PROGRESS_STEPS == 0:
             progress(k, steps)
     return RunRecord(
@@ -106,47 +105,82 @@ def run_in_process(experiment: Experiment,
                                                        "source": "in-process"})
 
 
-PDF_LAW, SMC_LAW = STATUS["pdf_law"], STATUS["smc_law"]
-_NO_FILTER = (np.ones(1), np.ones(1), np.zeros((0, 2)), np.zeros(2))  # the SMC has none
+def _state(drives: Drives, alarms: ServoAlarms) -> tuple:
+    """What a diagnostic lists: a step that changes it ends a run of steps."""
+    return drives.state, drives.cause, alarms.alarm
 
 
-def run_common_steps(k: int, stop: int, records: tuple, machine: EmulatedMachine,
-                     drives: Drives, law, alarms: ServoAlarms, reference) -> int:
-    """Steps ``k`` to at most ``stop`` as the loop of ``run_in_process`` would take them, by
-    the kernel ``common_steps`` (platform_sim/kernels.c); the step reached (``k``: none, that
-    step is to be taken in Python).
+def run_objects(k: int, stop: int, records: tuple, drives: Drives, law, alarms: ServoAlarms,
+                reference) -> int:
+    """``run_steps`` through the nodes' object interfaces, for any law and reference."""
+    time_ns, position, velocity, applied, command = records
+    seen = _state(drives, alarms)
+    m = drives.machine.measurement
+    while k < stop:
+        time_ns[k], position[k], velocity[k], applied[k] = (m.time_ns, m.position, m.velocity,
+                                                            m.applied_force_n)
+        command[k] = alarms.command(law, m, reference.sample(m.time_ns))
+        m = drives.advance(command[k])
+        k += 1
+        if _state(drives, alarms) != seen:
+            break
+    return k
 
-    The kernel strings together the kernels the nodes call one period at a time: the
-    reference's sample, the law (``pdf_step`` or ``smc_step``), the servo alarms' check, the
-    drives' period (``common_machine_period``) and their saturation counts. It takes the steps
-    in which nothing but that arithmetic happens, each all or nothing: where a step would do
-    more (an alarm latch, a plant period that is not the common case, a fault, a force that
-    is not finite) its state is put back and the loop returns that step. Only for the PDF and
-    the SMC without an excitation, a sampled reference and a machine without disturbances.
+
+@cython.locals(law_period=LawPeriod, here=cython.double[::1], ahead=cython.double[::1],
+               sample=cython.double[::1], forces=cython.double[::1], injected=cython.double[::1],
+               out=cython.double[::1], work=cython.double[::1], times=cython.longlong[::1],
+               table=cython.double[:, ::1], time_ns=cython.longlong[::1],
+               position=cython.double[:, ::1], velocity=cython.double[:, ::1],
+               applied=cython.double[:, ::1], command=cython.double[:, ::1],
+               i=cython.Py_ssize_t, half=cython.Py_ssize_t, n=cython.Py_ssize_t,
+               period_ns=cython.longlong)
+def run_steps(k, stop, records, drives, law, alarms, reference):
+    """Steps ``k`` to ``stop`` of ``run_in_process``, or to the first after which the drives'
+    or the alarms' state has changed (so that it is listed): the step reached.
+
+    Each step: its measurement into the records; the reference's sample; the law's period
+    (``law.law``, with the injected excitation if any); ``alarms.passes``; the command into
+    the records; ``drives.period``, which takes the machine to the next measurement.
     """
-    if (type(law) not in (pdf.PdfServo, smc.SlidingModeController)
-            or type(reference) is not SampledTrajectory or machine.disturbances is not None):
-        return k
-    law_arguments = law.kernel_arguments
-    plant_arguments = machine.integrator.common_period_arguments()
-    if law_arguments is None or plant_arguments is None:
-        return k
-    if isinstance(law, pdf.PdfServo):
-        law_arguments = (PDF_LAW, *law_arguments)
-    else:
-        law_arguments = (SMC_LAW, *law_arguments, *_NO_FILTER, *_NO_FILTER)
-    m = machine.measurement
-    measured = np.concatenate((m.position, m.velocity))
-    limit_n = machine.drive.force_limit_n
-    reached = common_steps(
-        k, stop, machine.period_ns, *records, reference.time_ns, reference.table,
-        *law_arguments, alarms.following_error_limit_m, bool(alarms.alarm), drives.enabled,
-        drives.latched, float(drives.saturation_alarm_s), SATURATION_THRESHOLD * limit_n,
-        drives.saturated, machine.period_s, float(limit_n), machine.sent_commands,
-        machine.delayed, *plant_arguments, *machine.measure_limits, measured)
-    if reached > k:
-        machine.advanced_to(reached, measured)
-    return reached
+    time_ns, position, velocity, applied, command = records
+    machine = drives.machine
+    law_period, excitation = law.law, law.excitation
+    times, table = reference.time_ns, reference.table
+    measured = np.concatenate((machine.measurement.position, machine.measurement.velocity))
+    out = measured  # the drives write each next measurement into it
+    half = out.shape[0] // 2
+    here, ahead = np.array(out[:half]), np.array(out[half:])
+    sample, forces, injected = np.empty(6), np.empty(2), np.zeros(2)
+    work, n, period_ns = machine.integrator.work, machine.integrator.n_states, machine.period_ns
+    seen = _state(drives, alarms)
+    while k < stop:
+        time_ns[k] = k * period_ns
+        for i in range(half):
+            position[k, i] = here[i]
+            velocity[k, i] = ahead[i]
+        applied[k, 0], applied[k, 1] = work[n - 2], work[n - 1]
+        sample_reference(times, table, time_ns[k], sample)
+        if not (sample[0] + sample[1] + sample[2] + sample[3] + sample[4] + sample[5]) * 0.0 \
+                == 0.0:  # not finite: the check that raises, as the law's compute does
+            check_reference(ReferenceSample(np.asarray(sample[:2]), np.asarray(sample[2:4]),
+                                            np.asarray(sample[4:])))
+        if excitation is not None:
+            injected[0], injected[1] = excitation.per_motor(time_ns[k]).tolist()
+        if law_period.step(here, ahead, sample, injected, forces) != FORCES:
+            kernel_forces(1, np.asarray(forces))  # raises, as the law's compute does
+        if not alarms.passes(law, time_ns[k], sample[0], here[0]):
+            forces[0] = forces[1] = 0.0
+        command[k, 0], command[k, 1] = forces[0], forces[1]
+        drives.period(forces[0], forces[1], measured)
+        for i in range(half):
+            here[i] = out[i]
+            ahead[i] = out[half + i]
+        k += 1
+        if _state(drives, alarms) != seen:
+            break
+    machine.measured(MEASURED, measured.copy())
+    return k
 
 
 class AlarmStop(RuntimeError):

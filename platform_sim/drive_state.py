@@ -9,11 +9,12 @@ a disabled drive lets the platform coast, braked by its friction, and the states
 The plant node maps its services, watchdogs and /diagnostics onto this class; the in-process
 runner steps the same class, so alarms, e-stops and resets give the same numbers in both.
 """
+import cython
 import numpy as np
+from cython.cimports.libc.math import fabs
 
-from platform_sim._kernels import saturation_due
 from platform_sim.contract import PlatformMeasurement
-from platform_sim.machine import NO_FORCE, EmulatedMachine, PlantFault
+from platform_sim.machine import MEASURED, EmulatedMachine, PlantFault
 
 SERVO_ON, SERVO_OFF, EMERGENCY_STOP, ALARM, FAULT = (
     "servo on", "servo off", "emergency stop", "alarm", "fault")
@@ -21,6 +22,16 @@ LATCHED = (EMERGENCY_STOP, ALARM, FAULT)
 SATURATION_THRESHOLD = 0.999
 """A motor counts as saturated at this fraction of its force limit (the lag never quite
 reaches the clipped command)."""
+
+
+@cython.locals(held=cython.longlong)
+def saturation_due(f1, f2, at_limit_n, saturated, period_s, alarm_s, latched):
+    """Count the periods each motor has ended at its limit (``saturated``, updated); whether
+    the saturation alarm is due."""
+    saturated[0] = saturated[0] + 1 if fabs(f1) >= at_limit_n else 0
+    saturated[1] = saturated[1] + 1 if fabs(f2) >= at_limit_n else 0
+    held = saturated[0] if saturated[0] >= saturated[1] else saturated[1]
+    return held > 0 and float(held) * period_s >= alarm_s and not latched
 
 
 class Drives:
@@ -94,21 +105,37 @@ class Drives:
         Raises what ``EmulatedMachine.advance`` raises; a PlantFault latches the ``fault``
         state. May raise the saturation alarm for the next period on.
         """
-        if not self.enabled:
-            self.machine.discard_pending_commands()
+        f1, f2 = self.machine.checked_command(force_command_n) if self.enabled else (0.0, 0.0)
         try:
-            measurement = self.machine.advance(force_command_n if self.enabled else NO_FORCE)
+            self.machine.check_fault()
         except PlantFault as exc:
             self.state, self.cause = FAULT, f"plant fault: {exc}"
             raise
-        if self.saturation_alarm_s:
-            self._watch_saturation(measurement)
-        return measurement
+        out = np.empty(self.machine.integrator.output.shape[0])
+        return self.machine.measured(self.period(f1, f2, out), out)
 
-    def _watch_saturation(self, measurement: PlatformMeasurement) -> None:
+    def period(self, f1: float, f2: float, out: np.ndarray) -> int:
+        """``advance``'s period with the finite command ``f1``, ``f2`` (N), the measurement
+        into ``out``: its status, MEASURED unless the plant faulted (then the ``fault`` state
+        is latched and PlantFault raised). The in-process loop steps the drives by this."""
+        if not self.enabled:
+            self.machine.discard_pending_commands()
+            f1 = f2 = 0.0
+        status = self.machine.period(f1, f2, out)
+        if status != MEASURED:
+            try:
+                self.machine.measured(status, out)
+            except PlantFault as exc:
+                self.state, self.cause = FAULT, f"plant fault: {exc}"
+                raise
+        if self.saturation_alarm_s:
+            self._watch_saturation()
+        return status
+
+    def _watch_saturation(self) -> None:
         """Count the periods each motor ends at its limit (``saturation_due``)."""
         limit_n = self.machine.drive.force_limit_n
-        f1, f2 = measurement.applied_force_n.tolist()
+        f1, f2 = self.machine.integrator.state[-2:].tolist()
         if saturation_due(f1, f2, SATURATION_THRESHOLD * limit_n, self.saturated,
                           self.machine.period_s, float(self.saturation_alarm_s), self.latched):
             n1, n2 = self.saturated.tolist()

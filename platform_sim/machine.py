@@ -4,14 +4,20 @@ no randomness of its own, so the same commands give bit-identical measurements.
 """
 import math
 
+import cython
 import numpy as np
+from cython.cimports.libc.math import fabs, floor, fmod, isfinite
 
-from platform_sim._kernels import STATUS, common_machine_period, measure, period_commands
 from platform_sim.contract import SCALE_1, SCALE_2, STATE_JOINTS, PlatformMeasurement, Y
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.disturbances import Disturbances
 from platform_sim.model.high_fidelity import HighFidelityPlatform
 from platform_sim.model.integrator import PiecewiseExactIntegrator
+
+if cython.compiled:  # at C level (integrator.pxd)
+    from cython.cimports.platform_sim.model.integrator import apply_map
+else:
+    from platform_sim.model.integrator import apply_map
 from platform_sim.model.parameters import DriveParameters, PlatformParameters
 
 FIDELITIES = ("analytical", "high_fidelity")
@@ -30,16 +36,78 @@ DISTURBANCE_SAMPLES_PER_CYCLE = 16
 highest frequency the held input's amplitude error, ``1 - sinc(pi f h)``, is below 0.7 %."""
 
 
-MEASURED, NON_FINITE, BEYOND_TRAVEL, UNCOMMON = (
-    STATUS[name] for name in ("measured", "non_finite", "beyond_travel", "uncommon"))
-"""What a period's kernels report: its measurement; a state that is not finite, or beyond the
-travel limit (the machine faults); a period the common case does not cover (nothing done).
+MEASURED, NON_FINITE, BEYOND_TRAVEL, UNCOMMON = 0, 1, 2, 3
+"""What a period reports: its measurement; a state that is not finite, or beyond the travel
+limit (the machine faults); a period the common case does not cover (nothing done).
 
-The kernels (platform_sim/kernels.c): ``measure`` takes the measurement of the state (the
-scales rounded half to even to the resolution); ``period_commands`` the forces acting before
-and after the period's switch and the clipped command; ``common_machine_period`` is ``advance``
-in the common case (no disturbance: the kernel ``common_period`` on the integrator's
-``common_period_arguments``), all or nothing."""
+``measure`` takes the measurement of the state (the scales rounded half to even to the
+resolution); ``period_commands`` the forces acting before and after the period's switch and
+the clipped command; ``common_machine_period`` is ``advance`` in the common case (no
+disturbance: the integrator's ``CommonPeriod``), all or nothing. They are typed by
+``machine.pxd`` and compiled with the integrator's."""
+
+
+def round_half_even(x):
+    """``x`` rounded to an integer, halves to even (C's nearbyint in the default rounding mode,
+    Python's round), written out so that the compiled and the interpreted module agree."""
+    whole = floor(x)
+    rest = x - whole
+    if rest > 0.5 or (rest == 0.5 and fmod(whole, 2.0) != 0.0):
+        whole += 1.0
+    return whole
+
+
+class Measure:
+    """What ``measure`` needs besides the state: the output matrix (positions then velocities),
+    the travel limit and the scales' resolution."""
+
+    def __init__(self, output, travel_limit_m, resolution_m):
+        if not (output.shape[0] >= 2 * (SCALE_2 + 1) and output.shape[0] % 2 == 0):
+            raise ValueError("the output matrix does not fit the state's joints")
+        self.output, self.travel_limit_m, self.resolution_m = output, travel_limit_m, resolution_m
+
+    @cython.locals(i=cython.Py_ssize_t, total=cython.double)
+    def measure(self, w, n, out):
+        """``out``: the measurement of ``w[:n]`` (the scales rounded half to even to the
+        resolution); its status."""
+        if not (self.output.shape[1] == n <= w.shape[0] and out.shape[0] == self.output.shape[0]):
+            raise ValueError("measure: w and out do not fit the output")
+        total = 0.0
+        for i in range(n):
+            total += w[i]
+        if not isfinite(total):
+            return NON_FINITE
+        apply_map(self.output, w, out)
+        if fabs(out[Y]) > self.travel_limit_m:
+            return BEYOND_TRAVEL
+        out[SCALE_1] = round_half_even(out[SCALE_1] / self.resolution_m) * self.resolution_m
+        out[SCALE_2] = round_half_even(out[SCALE_2] / self.resolution_m) * self.resolution_m
+        return MEASURED
+
+
+def period_commands(f1, f2, limit_n, sent, delayed):
+    """The forces acting before the switch and after it, and the clipped command:
+    ``(before_1, before_2, after_1, after_2, clipped_1, clipped_2)``; ``sent``: the last two
+    clipped commands (2, 2), newest first."""
+    f1 = -limit_n if -limit_n > f1 else f1
+    f2 = -limit_n if -limit_n > f2 else f2
+    clipped_1 = limit_n if limit_n < f1 else f1
+    clipped_2 = limit_n if limit_n < f2 else f2
+    if delayed:
+        return sent[1, 0], sent[1, 1], sent[0, 0], sent[0, 1], clipped_1, clipped_2
+    return sent[0, 0], sent[0, 1], clipped_1, clipped_2, clipped_1, clipped_2
+
+
+def common_machine_period(f1, f2, limit_n, sent, delayed, period, measurement, out):
+    """``EmulatedMachine.advance`` in the common case: UNCOMMON (nothing changed), or the
+    period taken (``period``: the integrator's CommonPeriod) and what ``measure`` reports."""
+    before_1, before_2, after_1, after_2, clipped_1, clipped_2 = period_commands(
+        f1, f2, limit_n, sent, delayed)
+    if not period.advance(before_1, before_2, after_1, after_2):
+        return UNCOMMON
+    sent[1, 0], sent[1, 1] = sent[0, 0], sent[0, 1]
+    sent[0, 0], sent[0, 1] = clipped_1, clipped_2
+    return measurement.measure(period.work, period.n, out)
 
 
 class PlantFault(RuntimeError):  # noqa: N818 (the contract's name)
@@ -94,8 +162,9 @@ class EmulatedMachine:
         self.disturbances = disturbances
         self._substep_middles_s = (np.arange(substeps) + 0.5) * (self.period_s / substeps)
         self._force_limit_n = float(drive.force_limit_n)
-        self._resolution_m = float(drive.scale_resolution_m)
         self._travel_limit_m = float(platform.travel_limit_m)
+        self._measure = Measure(integrator.output, self._travel_limit_m,
+                                float(drive.scale_resolution_m))
 
     def reconfigure(self, platform: PlatformParameters, drive: DriveParameters,
                     disturbances: Disturbances | None = None) -> None:
@@ -151,8 +220,7 @@ class EmulatedMachine:
         self._sent_commands_n = np.zeros((2, 2))  # the last two, newest first
         self._step_index = 0
         self._fault: str | None = None
-        self._measurement = self._measure()
-        return self._measurement
+        return self._measure_now()
 
     @property
     def step_index(self) -> int:
@@ -182,6 +250,14 @@ class EmulatedMachine:
         Raises ValueError (state untouched) for a command that is not two finite numbers, and
         PlantFault if the state leaves its valid set, or has left it and not been reset since.
         """
+        f1, f2 = self.checked_command(force_command_n)
+        self.check_fault()
+        out = np.empty(self.integrator.output.shape[0])
+        return self.measured(self.period(f1, f2, out), out)
+
+    @staticmethod
+    def checked_command(force_command_n) -> tuple[float, float]:
+        """The command as two finite floats; ValueError otherwise."""
         try:
             command = np.asarray(force_command_n, dtype=float)
         except (TypeError, ValueError) as error:
@@ -191,29 +267,34 @@ class EmulatedMachine:
         f1, f2 = command.tolist()
         if not (math.isfinite(f1) and math.isfinite(f2)):
             raise ValueError(f"force_command_n: must be finite, got {[f1, f2]}")
+        return f1, f2
+
+    def check_fault(self) -> None:
+        """PlantFault if the state has left its valid set and not been reset since."""
         if self._fault is not None:
             raise PlantFault(f"{self._fault}; reset the machine to continue")
-        arguments = (None if self.disturbances is not None
-                     else self.integrator.common_period_arguments())
-        delayed, out = self.delayed, np.empty(self.integrator.output.shape[0])
-        status = UNCOMMON if arguments is None else common_machine_period(
-            f1, f2, self._force_limit_n, self._sent_commands_n, delayed, *arguments,
-            *self.measure_limits, out)
+
+    def period(self, f1: float, f2: float, out: np.ndarray) -> int:
+        """One period with the finite force commands ``f1``, ``f2`` (N): the measurement at its
+        end into ``out``, and its status, which ``measured`` makes a measurement or a fault.
+        ``advance`` and the in-process loop both step the machine by this."""
+        common = None if self.disturbances is not None else self.integrator.common_period()
+        status = UNCOMMON if common is None else common_machine_period(
+            f1, f2, self._force_limit_n, self._sent_commands_n, self.delayed, common,
+            self._measure, out)
         if status == UNCOMMON:
             disturbance = None
             if self.disturbances is not None:
                 disturbance = self.disturbances.inputs(self._step_index * self.period_s
                                                        + self._substep_middles_s)
-            commands = np.empty((3, 2))
-            period_commands(f1, f2, self._force_limit_n, self._sent_commands_n, delayed,
-                            commands)
-            self.integrator.advance(commands[0], commands[1], disturbance)
+            before_1, before_2, after_1, after_2, clipped_1, clipped_2 = period_commands(
+                f1, f2, self._force_limit_n, self._sent_commands_n, self.delayed)
+            self.integrator.advance((before_1, before_2), (after_1, after_2), disturbance)
             self._sent_commands_n[1] = self._sent_commands_n[0]
-            self._sent_commands_n[0] = commands[2]
-            status = self._measure_into(out)
+            self._sent_commands_n[0] = clipped_1, clipped_2
+            status = self._measure.measure(self.integrator.work, self.integrator.n_states, out)
         self._step_index += 1
-        self._measurement = self.measured(status, out)
-        return self._measurement
+        return status
 
     @property
     def delayed(self) -> bool:
@@ -225,27 +306,9 @@ class EmulatedMachine:
         """The last two clipped commands (2, 2), newest first (the array itself)."""
         return self._sent_commands_n
 
-    @property
-    def measure_limits(self) -> tuple:
-        """``measure``'s and ``common_machine_period``'s last arguments before their output:
-        the output matrix, the travel limit and the scale resolution."""
-        return self.integrator.output, self._travel_limit_m, self._resolution_m
-
-    def advanced_to(self, step_index: int, measured: np.ndarray) -> PlatformMeasurement:
-        """After ``common_machine_period`` was run to ``step_index`` outside this class (the
-        in-process loop), with ``measured`` its last measurement: the machine's step and
-        measurement move there."""
-        self._step_index = step_index
-        self._measurement = self.measured(MEASURED, measured.copy())
-        return self._measurement
-
-    def _measure_into(self, out: np.ndarray) -> int:
-        """``measure`` of the current state into ``out``: its status."""
-        return measure(self.integrator.work, self.integrator.n_states, *self.measure_limits, out)
-
     def measured(self, status: int, out: np.ndarray) -> PlatformMeasurement:
-        """The measurement ``measure`` wrote into ``out`` at the current step, or PlantFault
-        for the fault it reported."""
+        """The measurement ``measure`` wrote into ``out`` at the current step, now the
+        machine's ``measurement``, or PlantFault for the fault it reported."""
         if status == NON_FINITE:
             self._fault = f"non-finite plant state at step {self._step_index}"
         elif status == BEYOND_TRAVEL:
@@ -253,11 +316,13 @@ class EmulatedMachine:
                            f" +-{self._travel_limit_m} m at step {self._step_index}")
         if self._fault is not None:
             raise PlantFault(self._fault)
-        return PlatformMeasurement(time_ns=self._step_index * self.period_ns,
-                                   position=out[:SCALE_2 + 1], velocity=out[SCALE_2 + 1:],
-                                   applied_force_n=self.integrator.state[-2:].copy())
+        self._measurement = PlatformMeasurement(
+            time_ns=self._step_index * self.period_ns, position=out[:SCALE_2 + 1],
+            velocity=out[SCALE_2 + 1:], applied_force_n=self.integrator.state[-2:].copy())
+        return self._measurement
 
-    def _measure(self) -> PlatformMeasurement:
+    def _measure_now(self) -> PlatformMeasurement:
         """The measurement of the current state; faults on a non-finite or out-of-travel one."""
         out = np.empty(self.integrator.output.shape[0])
-        return self.measured(self._measure_into(out), out)
+        return self.measured(self._measure.measure(self.integrator.work,
+                                                   self.integrator.n_states, out), out)

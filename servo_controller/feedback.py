@@ -8,10 +8,11 @@ from dataclasses import dataclass
 from math import isfinite
 from typing import Literal, get_args
 
+import cython
 import numpy as np
 
 from platform_sim import contract
-from platform_sim._kernels import feedback_values
+from platform_sim.contract import SCALE_1, SCALE_2, YAW, Y
 
 FeedbackSource = Literal["true_state", "scales"]
 FEEDBACK_SOURCES: tuple[str, ...] = get_args(FeedbackSource)
@@ -111,10 +112,42 @@ class FeedbackEstimator:
 
     def update_values(self, measurement: contract.PlatformMeasurement) -> tuple[float, ...]:
         """``update`` as the tuple ``(y, v, xi, w, y1, v1, y2, v2)`` of floats, by the kernel
-        ``feedback_values`` (platform_sim/kernels.c), which the laws' kernels call too."""
+        ``feedback_values``, which the laws call every period."""
         out = np.empty(8)
         feedback_values(*self.kernel_constants, *checked_arrays(measurement), self.previous, out)
         return tuple(out.tolist())
+
+
+@cython.locals(scale_1=cython.double, scale_2=cython.double, last_1=cython.double,
+               last_2=cython.double, seen=cython.bint, v1=cython.double, v2=cython.double,
+               span=cython.double)
+def feedback_values(from_scales, d1, d2, period_s, position, velocity, previous, out):
+    """``out``: ``(y, v, xi, w, y1, v1, y2, v2)`` (``FeedbackEstimator``'s notes) from one
+    measurement's position and velocity; ``previous``: the last scale positions and whether
+    there are any (1.0), updated whatever the source."""
+    if not (position.shape[0] == velocity.shape[0] >= SCALE_2 + 1 and previous.shape[0] == 3
+            and out.shape[0] == 8):
+        raise ValueError("feedback_values: position and velocity need the state's joints,"
+                         " previous (3,) and out (8,)")
+    scale_1, scale_2 = position[SCALE_1], position[SCALE_2]
+    seen = previous[2] != 0.0
+    last_1, last_2 = previous[0], previous[1]
+    previous[0], previous[1], previous[2] = scale_1, scale_2, 1.0
+    if not from_scales:
+        out[0], out[1], out[2], out[3] = position[Y], velocity[Y], position[YAW], velocity[YAW]
+        out[4] = position[Y] - d1 * position[YAW]
+        out[5] = velocity[Y] - d1 * velocity[YAW]
+        out[6] = position[Y] + d2 * position[YAW]
+        out[7] = velocity[Y] + d2 * velocity[YAW]
+        return
+    v1 = (scale_1 - last_1) / period_s if seen else 0.0
+    v2 = (scale_2 - last_2) / period_s if seen else 0.0
+    span = d1 + d2
+    out[0] = (d2 * scale_1 + d1 * scale_2) / span
+    out[1] = (d2 * v1 + d1 * v2) / span
+    out[2] = (scale_2 - scale_1) / span
+    out[3] = (v2 - v1) / span
+    out[4], out[5], out[6], out[7] = scale_1, v1, scale_2, v2
 
 
 def checked_arrays(measurement: contract.PlatformMeasurement) -> tuple[np.ndarray, np.ndarray]:

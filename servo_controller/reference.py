@@ -6,10 +6,10 @@ the stamp of each state message, which need not fall on a sample.
 from dataclasses import dataclass
 from math import isfinite
 
+import cython
 import numpy as np
 
 from platform_sim import contract
-from platform_sim._kernels import sample_reference
 
 _REFERENCE_SIZE = len(contract.REFERENCE_JOINTS)
 
@@ -80,6 +80,51 @@ class ReferenceSample:
         """The time derivative of ``state``: ``[v, a, w, alpha]`` (4,)."""
         return np.array([self.velocity[0], self.acceleration[0],
                          self.velocity[1], self.acceleration[1]])
+
+
+@cython.locals(low=cython.Py_ssize_t, high=cython.Py_ssize_t, middle=cython.Py_ssize_t,
+               k=cython.Py_ssize_t, count=cython.Py_ssize_t, joint=cython.Py_ssize_t,
+               step_ns=cython.longlong, s=cython.double, h=cython.double, s2=cython.double,
+               s3=cython.double, h00=cython.double, h10=cython.double, h01=cython.double,
+               h11=cython.double, d00=cython.double, d10=cython.double, d11=cython.double,
+               rest=cython.double, p0=cython.double, v0=cython.double, a0=cython.double,
+               p1=cython.double, v1=cython.double, a1=cython.double)
+def sample_reference(times_ns, table, time_ns, out):
+    """``out``: ``[r_y, r_xi, v_y, v_xi, a_y, a_xi]`` at ``time_ns`` (the notes of
+    ``SampledTrajectory.sample``), from the sample times (P,) and the table (P, 6) of positions,
+    velocities and accelerations."""
+    count = times_ns.shape[0]
+    if not (count > 0 and table.shape[0] == count and table.shape[1] == 6
+            and out.shape[0] == 6):
+        raise ValueError("sample_reference: the trajectory's times (P,), table (P, 6) and out"
+                         " (6,) do not fit")
+    low, high = 0, count  # the first sample after time_ns
+    while low < high:
+        middle = low + (high - low) // 2
+        if times_ns[middle] > time_ns:
+            high = middle
+        else:
+            low = middle + 1
+    k = low - 1
+    if k < 0 or k >= count - 1:
+        k = 0 if k < 0 else count - 1
+        for joint in range(6):
+            out[joint] = table[k, joint]
+        return
+    step_ns = times_ns[k + 1] - times_ns[k]
+    s = float(time_ns - times_ns[k]) / float(step_ns)
+    h = float(step_ns) / 1e9
+    s2, s3 = s * s, s * s * s
+    h00, h10 = 2.0 * s3 - 3.0 * s2 + 1.0, h * (s3 - 2.0 * s2 + s)
+    h01, h11 = -2.0 * s3 + 3.0 * s2, h * (s3 - s2)
+    d00, d10, d11 = 6.0 * s2 - 6.0 * s, 3.0 * s2 - 4.0 * s + 1.0, 3.0 * s2 - 2.0 * s
+    rest = 1.0 - s
+    for joint in range(2):  # travel, then yaw
+        p0, v0, a0 = table[k, joint], table[k, 2 + joint], table[k, 4 + joint]
+        p1, v1, a1 = table[k + 1, joint], table[k + 1, 2 + joint], table[k + 1, 4 + joint]
+        out[joint] = h00 * p0 + h10 * v0 + h01 * p1 + h11 * v1
+        out[2 + joint] = d00 * (p0 - p1) / h + d10 * v0 + d11 * v1
+        out[4 + joint] = rest * a0 + s * a1
 
 
 class SampledTrajectory:

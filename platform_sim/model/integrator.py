@@ -30,11 +30,11 @@ A period is cut into ``substeps`` equal substeps, and the one containing the com
 each piece the command is constant. The substep
 length only bounds the cells and how finely held disturbances are sampled.
 
-The common case, a pattern that holds through all of a period's pieces, is the compiled kernel
-``common_period`` (platform_sim/kernels.c, called by the machine's ``common_machine_period``
-with ``common_period_arguments``): one map per piece and its checks, all or nothing. Every map
-is applied by the kernel ``apply_map`` (rows summed in column order), so a period gives the
-same bits whichever path takes it.
+The common case, a pattern that holds through all of a period's pieces, is ``CommonPeriod``
+(the integrator's ``common_period()``, which the machine's ``common_machine_period`` takes):
+one map per piece and its checks, all or nothing. Every map is applied by ``apply_map`` (rows
+summed in column order), so a period gives the same bits whichever path takes it. These are
+typed by ``integrator.pxd`` and compiled (Cython); uncompiled, they run as the Python they are.
 """
 import contextlib
 import ctypes
@@ -43,11 +43,86 @@ import math
 import os
 from dataclasses import dataclass
 
+import cython
 import numpy as np
 import scipy
 import scipy.linalg
 
-from platform_sim._kernels import apply_map, common_cells
+
+@cython.locals(i=cython.Py_ssize_t, j=cython.Py_ssize_t, total=cython.double)
+def apply_map(matrix, w, out):
+    """``out = matrix @ w[:columns]``, each row summed in column order."""
+    if w.shape[0] < matrix.shape[1] or out.shape[0] != matrix.shape[0]:
+        raise ValueError(f"apply_map: matrix ({matrix.shape[0]}, {matrix.shape[1]}), w"
+                         f" ({w.shape[0]},) and out ({out.shape[0]},) do not fit")
+    for i in range(matrix.shape[0]):
+        total = 0.0
+        for j in range(matrix.shape[1]):
+            total += matrix[i, j] * w[j]
+        out[i] = total
+
+
+@cython.locals(i=cython.Py_ssize_t)
+def common_cells(matrix, w, n, relevant, signs, series_width, z):
+    """``z = matrix @ w``; whether the pattern holds throughout: the signs it needs at the end,
+    ``(z[n + i] > 0) & relevant[i] == signs[i]``, and every clearance after ``series_width``
+    above zero (a NaN is not)."""
+    if not (relevant.shape[0] == signs.shape[0] and 0 <= n
+            and n + signs.shape[0] <= z.shape[0] and 0 <= series_width <= z.shape[0]):
+        raise ValueError("common_cells: the signs, n and series_width do not fit z")
+    apply_map(matrix, w, z)
+    for i in range(signs.shape[0]):
+        if ((z[n + i] > 0.0) and relevant[i] != 0) != (signs[i] != 0):
+            return False
+    for i in range(series_width, z.shape[0]):
+        if not z[i] > 0.0:
+            return False
+    return True
+
+
+class CommonPeriod:
+    """One pattern's period in the common case: each piece's map over all its cells
+    (``maps``, stacked), its command (after the switch where ``new_command``), the pattern's
+    checks unless ``checked`` is false (no friction); ``work`` and ``observed`` are the
+    integrator's own arrays, which ``advance`` updates."""
+
+    def __init__(self, maps, new_command, work, first, n, checked, relevant, signs,
+                 series_width, observed):
+        if not (maps.shape[0] == new_command.shape[0] > 0 and work.shape[0] == maps.shape[2]
+                and 0 <= first and first + 2 <= work.shape[0] and 0 <= n <= work.shape[0]
+                and relevant.shape[0] == signs.shape[0] and series_width <= maps.shape[1]
+                and n + signs.shape[0] <= series_width
+                and observed.shape[0] == series_width - n):
+            raise ValueError("the period's maps, work vector, signs and observations do not"
+                             " fit")
+        self.maps, self.new_command, self.work, self.observed = maps, new_command, work, observed
+        self.relevant, self.signs = relevant, signs
+        self.first, self.n, self.checked, self.series_width = first, n, checked, series_width
+        self.trial = np.empty(maps.shape[2])
+        self.z = np.empty(maps.shape[1])
+
+    @cython.locals(piece=cython.Py_ssize_t, i=cython.Py_ssize_t)
+    def advance(self, before_1, before_2, after_1, after_2):
+        """The period, all or nothing: True with ``work`` and ``observed`` at its end; False
+        (nothing changed) if a piece leaves the pattern (an event, a kink, a clearance)."""
+        trial, z = self.trial, self.z
+        trial[:] = self.work
+        for piece in range(self.maps.shape[0]):
+            if self.new_command[piece]:
+                trial[self.first], trial[self.first + 1] = after_1, after_2
+            else:
+                trial[self.first], trial[self.first + 1] = before_1, before_2
+            if self.checked:
+                if not common_cells(self.maps[piece], trial, self.n, self.relevant, self.signs,
+                                    self.series_width, z):
+                    return False
+            else:
+                apply_map(self.maps[piece], trial, z)
+            trial[:self.n] = z[:self.n]
+        self.work[:] = trial
+        for i in range(self.series_width - self.n):
+            self.observed[i] = z[self.n + i]
+        return True
 
 
 def _openblas_thread_setters() -> list:
@@ -484,6 +559,7 @@ class PiecewiseExactIntegrator:
         self.work = np.zeros(self.n_work)
         self._observed = np.zeros(self._series_width - n)
         self._no_signs = np.zeros(0, dtype=bool)  # a friction-free plant's pattern
+        self._common, self._common_for = None, None  # common_period()'s, and its pattern
         self.reset(np.zeros(n))
 
     def _observation(self, a: np.ndarray, inputs: np.ndarray,
@@ -632,10 +708,9 @@ class PiecewiseExactIntegrator:
                 w[self._disturbance] = disturbance_per_substep[j]
             self._advance_piece(length_index)
 
-    def common_period_arguments(self) -> tuple | None:
-        """The arguments of the kernels' period (``common_machine_period``, ``common_steps``)
-        for the current pattern; None where it does not apply (the pattern is to be found from
-        the state first)."""
+    def common_period(self) -> CommonPeriod | None:
+        """The current pattern's ``CommonPeriod`` (built once per pattern met); None where it
+        does not apply (the pattern is to be found from the state first)."""
         if not self.friction_active:
             maps, relevant, signs = self._free_period, self._no_signs, self._no_signs
         elif self._current is None:
@@ -643,8 +718,13 @@ class PiecewiseExactIntegrator:
         else:
             maps, relevant, signs = (self._current[2].period_maps, self._stuck_set[2],
                                      self._current[1])
-        return (maps, self._new_command, self.work, self._command.start, self.n_states,
-                self.friction_active, relevant, signs, self._series_width, self._observed)
+        if self._common is None or self._common_for[0] is not maps \
+                or self._common_for[1] is not signs:
+            self._common = CommonPeriod(maps, self._new_command, self.work, self._command.start,
+                                        self.n_states, self.friction_active, relevant, signs,
+                                        self._series_width, self._observed)
+            self._common_for = maps, signs
+        return self._common
 
     def _commit(self, z: np.ndarray) -> None:
         n = self.n_states

@@ -22,6 +22,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
+  <build_depend>cython3</build_depend>
+  <exec_depend>cython3</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <exec_depend>python3-lz4</exec_depend>

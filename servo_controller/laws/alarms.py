@@ -6,11 +6,17 @@ the command is zero force until ``reset``. The controller node and the in-proces
 command through ``ServoAlarms.command``, so an alarm stops the motion at the same step in both.
 """
 import numpy as np
+from cython.cimports.libc.math import fabs
 
 from platform_sim import contract
-from platform_sim._kernels import alarm_due
 from platform_sim.contract import PlatformMeasurement
 from servo_controller.reference import ReferenceSample
+
+
+def alarm_due(limit_m, reference_y, measured_y, law_alarm):
+    """Whether a servo alarm latches: the following error beyond its limit (0 = off), or the
+    law's own alarm."""
+    return (limit_m != 0.0 and fabs(reference_y - measured_y) > limit_m) or law_alarm
 
 
 class ServoAlarms:
@@ -35,23 +41,30 @@ class ServoAlarms:
         alarm is checked on this period's measurement, so the period it appears in is stopped.
         """
         forces = law.compute(measurement, reference)
-        if self.alarm:
-            return np.zeros(2)
-        if alarm_due(self.following_error_limit_m, float(reference.position[0]),
-                     float(measurement.position[contract.Y]), bool(getattr(law, "alarms", None))):
-            self._latch(law, measurement, reference)
-            return np.zeros(2)
-        return forces
+        if self.passes(law, measurement.time_ns, float(reference.position[0]),
+                       float(measurement.position[contract.Y])):
+            return forces
+        return np.zeros(2)
 
-    def _latch(self, law, measurement: PlatformMeasurement, reference: ReferenceSample) -> None:
+    def passes(self, law, time_ns, reference_y, measured_y):
+        """Whether this period's forces reach the drives: not once an alarm is latched, nor
+        from the period one is seen in (it latches then). The in-process loop asks this too."""
+        if self.alarm:
+            return False
+        if alarm_due(self.following_error_limit_m, reference_y, measured_y,
+                     bool(getattr(law, "alarms", None))):
+            self._latch(law, time_ns, reference_y - measured_y)
+            return False
+        return True
+
+    def _latch(self, law, time_ns: int, error: float) -> None:
         limit = self.following_error_limit_m
-        error = float(reference.position[0] - measurement.position[contract.Y])
         if limit and abs(error) > limit:
             self.alarm = (f"excess following error: {error * 1e3:.3f} mm beyond "
                           f"{limit * 1e3:g} mm")
         else:
             self.alarm = ", ".join(sorted(law.alarms))
-        self.alarm += f" at t = {measurement.time_ns / 1e9:.3f} s"
+        self.alarm += f" at t = {time_ns / 1e9:.3f} s"
 
     def reset(self) -> str:
         """Clear the latched alarm; what was cleared, as a service reply says it."""

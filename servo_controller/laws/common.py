@@ -1,14 +1,68 @@
-"""What every control law shares: input checks, the finite-output guarantee, design gating."""
+"""What every control law shares: input checks, the finite-output guarantee, design gating,
+and ``LawPeriod``, the typed per-period form of a law that the laws' nodes and the in-process
+loop both step (typed by ``common.pxd``, compiled)."""
 from math import isfinite
 
 import numpy as np
+from cython.cimports.libc.math import isfinite as c_isfinite
 
-from platform_sim._kernels import STATUS
 from servo_controller.feedback import checked_arrays
 from servo_controller.reference import ReferenceSample
 
-FORCES, NON_FINITE_FORCE = STATUS["forces"], STATUS["non_finite_force"]
-"""What a law's kernel reports: its forces, or forces that are not finite (the law raises)."""
+FORCES, NON_FINITE_FORCE = 0, 1
+"""What a law's period reports: its forces, or forces that are not finite (the law raises)."""
+
+
+def clip(value, low, high):
+    """``np.clip`` of one float: NaN passes, a tie keeps ``value``."""
+    value = low if value < low else value
+    return high if value > high else value
+
+
+def finite_pair(forces):
+    """Whether both forces (2,) are finite."""
+    return c_isfinite(forces[0]) and c_isfinite(forces[1])
+
+
+def typed_reduce(instance) -> tuple:
+    """``__reduce__`` of a typed class (compiled, it has no ``__dict__``): its attributes by
+    name, a typed array as the array it views, so that a copy shares what the original shares
+    (a law's feedback memory with its estimator)."""
+    names = [name for klass in type(instance).__mro__ for name, value in vars(klass).items()
+             if type(value).__name__ == "getset_descriptor" and not name.startswith("__")]
+    values = {}
+    for name in names or vars(instance):  # uncompiled: a plain object's attributes
+        value = getattr(instance, name)
+        values[name] = value.base if type(value).__name__ == "_memoryviewslice" else value
+    return _rebuilt, (type(instance), values)
+
+
+def _rebuilt(kind: type, values: dict):
+    instance = kind.__new__(kind)
+    for name, value in values.items():
+        try:
+            setattr(instance, name, value)
+        except AttributeError:  # a property: derived from the attributes, not set
+            pass
+    return instance
+
+
+class LawPeriod:
+    """A law's state between periods and its constants, with ``step``, one period of the law.
+
+    Subclassed by each law (``PdfLaw``, ``SmcLaw``); the law's Python class (``PdfServo``,
+    ``SlidingModeController``) holds one, steps it in ``compute`` and sets it from its
+    parameters.
+    """
+
+    def __reduce__(self):
+        return typed_reduce(self)
+
+    def step(self, position, velocity, reference, injected, out):
+        """``out``: the motor forces (2,) for this period from the measurement's position and
+        velocity, the reference ``[r_y, r_xi, v_y, v_xi, a_y, a_xi]`` and the injected
+        excitation (2,); FORCES, or NON_FINITE_FORCE."""
+        raise NotImplementedError
 
 
 def check_reference(reference: ReferenceSample) -> None:
@@ -37,16 +91,6 @@ def reference_array(reference: ReferenceSample) -> np.ndarray:
     if not isfinite(sum(values.tolist())):
         check_reference(reference)
     return values.astype(float, copy=False)
-
-
-def layout_vector(layout: dict[str, int], values: dict) -> np.ndarray:
-    """A kernel's constants vector: each value (a number or an array, flattened row-major)
-    from its offset in ``layout`` (a dict the kernels export, with its ``size``)."""
-    vector = np.zeros(layout["size"])
-    for name, value in values.items():
-        value = np.asarray(value, dtype=float).ravel()
-        vector[layout[name]:layout[name] + value.size] = value
-    return vector
 
 
 def kernel_inputs(measurement, reference: ReferenceSample,

@@ -4,10 +4,31 @@ Each filter has a continuous prototype (used by the linear analysis) and its dis
 the bilinear transform with the critical frequency prewarped, so that the discrete filter's gain
 at the cutoff (low-pass) or at the centre (notch) is exactly the prototype's there.
 """
+import cython
 import numpy as np
-from scipy import signal
 
-from platform_sim._kernels import filter_step
+from servo_controller.laws.common import typed_reduce
+
+
+@cython.locals(c=cython.Py_ssize_t, i=cython.Py_ssize_t, order=cython.Py_ssize_t,
+               value=cython.double, output=cython.double, following=cython.double)
+def filter_step(b, a, state, last_output, x, y):
+    """``y``: one sample of each channel of ``x`` through ``b(z)/a(z)`` (``a[0] = 1``), in
+    transposed direct form II: ``y = b0 x + s_0``, ``s_i <- s_(i+1) + b_(i+1) x - a_(i+1) y``.
+    ``state`` (order, channels) and ``last_output`` (channels,) are updated."""
+    order = state.shape[0]
+    if not (b.shape[0] == a.shape[0] == order + 1 and last_output.shape[0] == state.shape[1]
+            == x.shape[0] == y.shape[0]):
+        raise ValueError("filter_step: the coefficients, state, last output, x and y do not"
+                         " fit")
+    for c in range(state.shape[1]):
+        value = x[c]
+        output = b[0] * value + state[0, c] if order else b[0] * value
+        for i in range(order):
+            following = state[i + 1, c] if i + 1 < order else 0.0
+            state[i, c] = (following + b[i + 1] * value) - a[i + 1] * output
+        y[c] = output
+        last_output[c] = output
 
 
 def _check_below_nyquist(name: str, frequency_hz: float, period_s: float) -> None:
@@ -49,6 +70,7 @@ def notch_prototype(centre_hz: float, q: float, depth_db: float) -> tuple[np.nda
 def discrete_low_pass(cutoff_hz: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """z-domain (b, a) of the low-pass, bilinear with the cutoff prewarped."""
     _check_below_nyquist("cutoff", cutoff_hz, period_s)
+    from scipy import signal  # the design only: scipy.signal takes a second to import
     return signal.bilinear(*low_pass_prototype(prewarped_hz(cutoff_hz, period_s)),
                            fs=1.0 / period_s)
 
@@ -57,6 +79,7 @@ def discrete_notch(centre_hz: float, q: float, depth_db: float,
                    period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """z-domain (b, a) of the notch, bilinear with the centre prewarped."""
     _check_below_nyquist("notch centre", centre_hz, period_s)
+    from scipy import signal  # the design only: scipy.signal takes a second to import
     return signal.bilinear(*notch_prototype(prewarped_hz(centre_hz, period_s), q, depth_db),
                            fs=1.0 / period_s)
 
@@ -77,12 +100,13 @@ class DiscreteFilter:
 
     Notes
     -----
-    Each sample is ``filter_step``'s, which the in-process loop calls too.
+    Each sample is ``filter_step``'s, which the laws call every period.
     """
 
     def __init__(self, b, a, channels: int = 2):
         self.channels = channels
         self.last_output = np.zeros(channels)
+        self._last_output = self.last_output
         self._set(b, a)
         self.reset()
 
@@ -93,19 +117,22 @@ class DiscreteFilter:
         order = max(b.size, a.size) - 1
         self.b = np.pad(b, (0, order + 1 - b.size)) / a[0]
         self.a = np.pad(a, (0, order + 1 - a.size)) / a[0]
+        self._b, self._a = self.b, self.a
+
+    def __reduce__(self):
+        return typed_reduce(self)
+
+    def _set_state(self, state: np.ndarray) -> None:
+        self.state = np.ascontiguousarray(state, dtype=float)
+        self._state = self.state
 
     @property
     def order(self) -> int:
         return self.b.size - 1
 
-    @property
-    def kernel_arguments(self) -> tuple[np.ndarray, ...]:
-        """The first arguments of ``filter_step``: coefficients, state, last output."""
-        return self.b, self.a, self.state, self.last_output
-
     def reset(self) -> None:
         """Zero the state (a filter at rest with zero input)."""
-        self.state = np.zeros((self.order, self.channels))  # transposed DF II
+        self._set_state(np.zeros((self.order, self.channels)))  # transposed DF II
         self.last_output[:] = 0.0
 
     def set_coefficients(self, b, a) -> None:
@@ -126,10 +153,14 @@ class DiscreteFilter:
         # In steady state s_i = sum_{j > i} (b_j x - a_j y).
         tail_b = np.cumsum(self.b[:0:-1])[::-1]
         tail_a = np.cumsum(self.a[:0:-1])[::-1]
-        self.state = np.outer(tail_b, steady_input) - np.outer(tail_a, steady_output)
+        self._set_state(np.outer(tail_b, steady_input) - np.outer(tail_a, steady_output))
+
+    def step_into(self, x, y):
+        """``y``: one filtered sample of each channel of ``x`` (``filter_step``)."""
+        filter_step(self._b, self._a, self._state, self._last_output, x, y)
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample of each channel (``x`` shape (channels,))."""
         y = np.empty(self.channels)
-        filter_step(*self.kernel_arguments, np.ascontiguousarray(x, dtype=float), y)
+        self.step_into(np.ascontiguousarray(x, dtype=float), y)
         return y

@@ -38,21 +38,29 @@ move command, so a reference that starts away from the platform is a step at t =
 """
 from dataclasses import dataclass, field
 
+import cython
 import numpy as np
-from scipy import signal
+from cython.cimports.libc.math import fabs, fmod
 
-from platform_sim._kernels import PDF_CONSTANTS, PDF_STATE, STATUS, pdf_step
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
 from servo_controller.laws.common import (
+    FORCES,
+    NON_FINITE_FORCE,
     design_warning,
     kernel_forces,
     kernel_inputs,
-    layout_vector,
 )
-from servo_controller.laws.excitation import INJECTION_POINTS, Excitation, ExcitationSignal
+
+if cython.compiled:  # the per-period functions at C level (the .pxd files' declarations)
+    from cython.cimports.servo_controller.feedback import feedback_values
+    from cython.cimports.servo_controller.laws.common import LawPeriod, clip, finite_pair
+else:
+    from servo_controller.feedback import feedback_values
+    from servo_controller.laws.common import LawPeriod, clip, finite_pair
+from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.laws.filters import (
     IDENTITY,
     DiscreteFilter,
@@ -256,6 +264,8 @@ def linear_closed_loop(params: PdfParameters, platform: PlatformParameters) -> L
     k_c = g * params.pk1v * e
     k_rho = g * params.pk1v * params.velocity_feedforward * r_geometry
     filter_b, filter_a = force_filter_prototype(params)
+    if filter_a.size > 1:
+        from scipy import signal  # only with a filter: scipy.signal takes a second to import
     af, bf, cf, df = (signal.tf2ss(filter_b, filter_a) if filter_a.size > 1
                       else (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)),
                             filter_b[:1, None] / filter_a[0]))
@@ -278,35 +288,99 @@ def linear_closed_loop_poles(params: PdfParameters, platform: PlatformParameters
     return linear_closed_loop(params, platform).poles
 
 
-# The servo's per-period state (``PdfServo.state``; its layout is the kernel's): velocity-loop
-# integrators z_i, held velocity commands Vcmd_i, move-command velocities dr_i / T_p, the last
-# position-loop reference r_i (valid once HAS_PREVIOUS is 1), the velocity-loop tick, the sync
-# error and its alarm (1), and the feedback estimator's memory (three values).
-Z, VELOCITY_COMMAND, SYNC_ERROR, SYNC_ALARM, FEEDBACK_MEMORY, STATE_SIZE = (
-    PDF_STATE[name] for name in ("integrator", "velocity_command", "sync_error", "sync_alarm",
-                                 "feedback", "size"))
-NO_INJECTION = -1.0
-INJECTION_CODES = {point: STATUS[f"{point.removesuffix('_command')}_injection"]
-                   for point in INJECTION_POINTS}
-"""The kernel's code of each injection point of an excitation (NO_INJECTION: none)."""
+class PdfLaw(LawPeriod):
+    """The I-P law of the module docstring, one period at a time: its state between periods,
+    its constants (``configure``) and its period (``step``); typed by ``pdf.pxd``."""
 
+    def __init__(self, torque, notch, previous):
+        self.torque, self.notch, self.previous = torque, notch, previous  # filters, feedback's
+        self.feedback, self.filtered = np.zeros(8), np.zeros(2)
+        self.reset()
 
-def pdf_constants(params: PdfParameters, period_s: float) -> np.ndarray:
-    """What ``pdf_step`` needs per period, evaluated once (``PDF_CONSTANTS``' layout)."""
-    g, model = params.velocity_gain_scale, params.design_model
-    return layout_vector(PDF_CONSTANTS, {
-        "ratio": params.position_loop_ratio, "gain_scale": g, "pk1v": params.pk1v,
-        "pk2v": params.pk2v,
-        "bound": params.integrator_limit_n / (g * params.pk1v) if params.pk1v > 0.0 else 0.0,
-        "acceleration_gain": params.acceleration_feedforward * motor_masses_kg(params),
-        "velocity_share": params.velocity_loop_feedforward, "limit": params.force_limit_n,
-        "injection": (INJECTION_CODES[params.excitation.injection]
-                      if params.excitation.is_active else NO_INJECTION),
-        "period": period_s, "kpos": params.position_gain_per_s,
-        "kvff": params.velocity_feedforward, "position_period": params.position_loop_period_s,
-        "sync_gain": params.tandem_sync_gain, "sync_limit": params.sync_error_limit_m,
-        "geometry": _motor_geometry(model), "from_scales": params.feedback_source == "scales",
-        "d1": model.d1_m, "d2": model.d2_m})
+    def reset(self):
+        """Zero the integrators, held commands and position-loop phase (not the filters)."""
+        self.z_1 = self.z_2 = self.velocity_command_1 = self.velocity_command_2 = 0.0
+        self.move_1 = self.move_2 = self.previous_1 = self.previous_2 = 0.0
+        self.has_previous, self.ticks = False, 0.0
+        self.sync_error, self.sync_alarm = 0.0, False
+
+    def configure(self, params, period_s):
+        """The constants of ``params`` at the period ``period_s``, from the next period on."""
+        g, model = params.velocity_gain_scale, params.design_model
+        self.ratio, self.gain_scale = float(params.position_loop_ratio), g
+        self.pk1v, self.pk2v = params.pk1v, params.pk2v
+        self.bound = params.integrator_limit_n / (g * params.pk1v) if params.pk1v > 0.0 else 0.0
+        self.acceleration_gain_1, self.acceleration_gain_2 = (
+            params.acceleration_feedforward * motor_masses_kg(params)).tolist()
+        self.velocity_share, self.limit = params.velocity_loop_feedforward, params.force_limit_n
+        injection = params.excitation.injection if params.excitation.is_active else ""
+        self.inject_force = injection == "force"
+        self.inject_velocity = injection == "velocity_command"
+        self.inject_position = injection == "position_command"
+        self.period, self.kpos = period_s, params.position_gain_per_s
+        self.kvff = params.velocity_feedforward
+        self.position_period = params.position_loop_period_s
+        self.sync_gain, self.sync_limit = params.tandem_sync_gain, params.sync_error_limit_m
+        (self.r_11, self.r_12), (self.r_21, self.r_22) = _motor_geometry(model).tolist()
+        self.from_scales = params.feedback_source == "scales"
+        self.d1, self.d2 = model.d1_m, model.d2_m
+
+    @cython.locals(y1=cython.double, v1=cython.double, y2=cython.double, v2=cython.double,
+                   r1=cython.double, r2=cython.double, previous_1=cython.double,
+                   previous_2=cython.double, sync_error=cython.double, sync=cython.double,
+                   move1=cython.double, move2=cython.double, added1=cython.double,
+                   added2=cython.double, z1=cython.double, z2=cython.double,
+                   a1=cython.double, a2=cython.double, p1=cython.double, p2=cython.double)
+    def step(self, position, velocity, reference, injected, out):
+        """One velocity-loop period (``LawPeriod.step``); the position loop every
+        ``ratio``-th."""
+        feedback = self.feedback
+        feedback_values(self.from_scales, self.d1, self.d2, self.period, position, velocity,
+                        self.previous, feedback)
+        y1, v1, y2, v2 = feedback[4], feedback[5], feedback[6], feedback[7]
+        if fmod(self.ticks, self.ratio) == 0.0:  # the position loop
+            r1 = self.r_11 * reference[0] + self.r_12 * reference[1]
+            r2 = self.r_21 * reference[0] + self.r_22 * reference[1]
+            if self.inject_position:
+                r1 = r1 + injected[0]
+                r2 = r2 + injected[1]
+            previous_1 = self.previous_1 if self.has_previous else y1
+            previous_2 = self.previous_2 if self.has_previous else y2
+            self.previous_1, self.previous_2, self.has_previous = r1, r2, True
+            sync_error = (y1 - y2) - (r1 - r2)
+            sync = self.sync_gain * sync_error / 2.0
+            move1 = (r1 - previous_1) / self.position_period
+            move2 = (r2 - previous_2) / self.position_period
+            self.move_1, self.move_2 = move1, move2
+            self.velocity_command_1 = self.kpos * (r1 - y1) + self.kvff * move1 + sync * -1.0
+            self.velocity_command_2 = self.kpos * (r2 - y2) + self.kvff * move2 + sync * 1.0
+            self.sync_error = sync_error
+            self.sync_alarm = 0.0 < self.sync_limit and self.sync_limit < fabs(sync_error)
+        self.ticks += 1.0
+        added1 = injected[0] if self.inject_velocity else 0.0
+        added2 = injected[1] if self.inject_velocity else 0.0
+        z1 = clip(self.z_1 + self.period * ((self.velocity_command_1 + added1) - v1),
+                  -self.bound, self.bound)
+        z2 = clip(self.z_2 + self.period * ((self.velocity_command_2 + added2) - v2),
+                  -self.bound, self.bound)
+        a1 = self.r_11 * reference[4] + self.r_12 * reference[5]
+        a2 = self.r_21 * reference[4] + self.r_22 * reference[5]
+        p1 = v1 - self.velocity_share * self.move_1  # less the fed-forward share
+        p2 = v2 - self.velocity_share * self.move_2
+        added1 = injected[0] if self.inject_force else 0.0
+        added2 = injected[1] if self.inject_force else 0.0
+        out[0] = (self.gain_scale * (self.pk1v * z1 + self.pk2v * p1)
+                  + self.acceleration_gain_1 * a1 + added1)
+        out[1] = (self.gain_scale * (self.pk1v * z2 + self.pk2v * p2)
+                  + self.acceleration_gain_2 * a2 + added2)
+        if not finite_pair(out):
+            return NON_FINITE_FORCE
+        self.z_1, self.z_2 = z1, z2
+        self.torque.step_into(out, self.filtered)
+        self.notch.step_into(self.filtered, out)
+        out[0] = clip(out[0], -self.limit, self.limit)
+        out[1] = clip(out[1], -self.limit, self.limit)
+        return FORCES if finite_pair(out) else NON_FINITE_FORCE
 
 
 class PdfServo:
@@ -324,12 +398,12 @@ class PdfServo:
 
     Attributes
     ----------
-    state, constants : np.ndarray
-        What ``pdf_step`` reads and updates every period (``PDF_STATE``, ``PDF_CONSTANTS``).
+    law : PdfLaw
+        The law's per-period state and constants, which ``compute`` steps.
     sync_error_m : float
-        The last synchronisation error ``(y1 - y2) - (r1 - r2)`` (m), read from ``state``.
+        The last synchronisation error ``(y1 - y2) - (r1 - r2)`` (m), read from ``law``.
     alarms : set of str
-        Active alarms (``"sync_error"``), read from ``state``: a new set at each reading.
+        Active alarms (``"sync_error"``), read from ``law``: a new set at each reading.
     warnings : list of str
         Design warnings (an unstable design allowed by ``allow_unstable_design``).
     """
@@ -343,14 +417,15 @@ class PdfServo:
                                            period_s)
         self._torque_filter = DiscreteFilter(*IDENTITY)
         self._notch = DiscreteFilter(*IDENTITY)
+        self.law = PdfLaw(self._torque_filter, self._notch, self._feedback.previous)
         self.warnings: list[str] = []
         self.set_parameters(params)
         self.reset()
 
     def reset(self) -> None:
         """Zero the integrators, filters and position-loop phase; forget the last sample."""
-        self.state = np.zeros(STATE_SIZE)
-        self._feedback.previous = self.state[FEEDBACK_MEMORY:FEEDBACK_MEMORY + 3]
+        self.law.reset()
+        self._feedback.reset()
         self._torque_filter.reset()
         self._notch.reset()
 
@@ -383,13 +458,13 @@ class PdfServo:
         self._torque_filter.set_coefficients(*torque)
         self._notch.set_coefficients(*notch)
         self._excitation = ExcitationSignal(params.excitation)
-        self.constants = pdf_constants(params, self.period_s)
+        self.law.configure(params, self.period_s)
         self.parameters = params
 
     @property
     def integrator_m(self) -> np.ndarray:
         """The velocity-loop integrators z_1, z_2 (m of integrated velocity error)."""
-        return self.state[Z:Z + 2].copy()
+        return np.array([self.law.z_1, self.law.z_2])
 
     @property
     def integrator_force_n(self) -> np.ndarray:
@@ -400,37 +475,28 @@ class PdfServo:
     @property
     def velocity_command(self) -> np.ndarray:
         """The held velocity commands Vcmd_1, Vcmd_2 (m/s)."""
-        return self.state[VELOCITY_COMMAND:VELOCITY_COMMAND + 2].copy()
+        return np.array([self.law.velocity_command_1, self.law.velocity_command_2])
 
     @property
     def sync_error_m(self) -> float:
         """The last synchronisation error ``(y1 - y2) - (r1 - r2)`` (m)."""
-        return float(self.state[SYNC_ERROR])
+        return self.law.sync_error
 
     @property
     def alarms(self) -> set[str]:
         """Active alarms."""
-        return {SYNC_ERROR_ALARM} if self.state[SYNC_ALARM] else set()
+        return {SYNC_ERROR_ALARM} if self.law.sync_alarm else set()
 
     @property
-    def kernel_arguments(self) -> tuple[np.ndarray, ...] | None:
-        """``pdf_step``'s arguments before the measurement (None with an excitation, which
-        is computed per period outside the kernels)."""
-        return None if self.parameters.excitation.is_active else self._step_arguments
-
-    @property
-    def _step_arguments(self) -> tuple[np.ndarray, ...]:
-        """``pdf_step``'s arguments before the measurement: state, constants, both filters."""
-        return (self.state, self.constants, *self._torque_filter.kernel_arguments,
-                *self._notch.kernel_arguments)
+    def excitation(self) -> ExcitationSignal | None:
+        """The injected test signal, None if there is none."""
+        return self._excitation if self.parameters.excitation.is_active else None
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
         """Motor forces F_1, F_2 (N) for this velocity-loop period; ValueError if not finite.
 
-        By the kernel ``pdf_step`` (platform_sim/kernels.c), which the in-process loop calls
-        too.
+        By ``PdfLaw.step``, which the in-process loop steps too.
         """
-        inputs = kernel_inputs(measurement, reference, self._excitation
-                               if self.parameters.excitation.is_active else None)
         out = np.empty(2)
-        return kernel_forces(pdf_step(*self._step_arguments, *inputs, out), out)
+        return kernel_forces(self.law.step(*kernel_inputs(measurement, reference,
+                                                          self.excitation), out), out)

@@ -20,19 +20,27 @@ An injected test signal (``excitation``, ``laws/excitation.py``) is added to u b
 """
 from dataclasses import dataclass, field
 
+import cython
 import numpy as np
 
-from platform_sim._kernels import SMC_CONSTANTS, SMC_STATE, smc_step
 from platform_sim.model.analytical import AnalyticalPlatform
 from platform_sim.model.parameters import PlatformParameters
 from platform_sim.parameter_spec import spec, validate_fields
 from servo_controller.feedback import FEEDBACK_SOURCES, FeedbackEstimator
 from servo_controller.laws.common import (
+    FORCES,
+    NON_FINITE_FORCE,
     design_warning,
     kernel_forces,
     kernel_inputs,
-    layout_vector,
 )
+
+if cython.compiled:  # the per-period functions at C level (the .pxd files' declarations)
+    from cython.cimports.servo_controller.feedback import feedback_values
+    from cython.cimports.servo_controller.laws.common import LawPeriod, clip, finite_pair
+else:
+    from servo_controller.feedback import feedback_values
+    from servo_controller.laws.common import LawPeriod, clip, finite_pair
 from servo_controller.laws.excitation import Excitation, ExcitationSignal
 from servo_controller.reference import ReferenceSample
 
@@ -295,22 +303,75 @@ def design_smc(platform: PlatformParameters, params: SmcParameters) -> SmcDesign
         net_yaw_stiffness=float(net), destabilising_k_e_error=float(critical))
 
 
-# The controller's per-period state (``SlidingModeController.state``; its layout is the
-# kernel's): the last S, then the feedback estimator's memory (three values).
-SLIDING, FEEDBACK_MEMORY, STATE_SIZE = (SMC_STATE[name] for name in ("sliding", "feedback",
-                                                                      "size"))
+def sign(value):
+    """``np.sign`` of one float: 0 for either zero, NaN for NaN."""
+    return 1.0 if value > 0.0 else -1.0 if value < 0.0 else 0.0 if value == 0.0 else value
 
 
-def smc_constants(design: SmcDesign, params: SmcParameters, period_s: float) -> np.ndarray:
-    """What ``smc_step`` needs per period, evaluated once (``SMC_CONSTANTS``' layout): H, H A
-    for sgn(v xi) = -1, 0, +1 and (HB)^-1 row-major, phi_i, k_i, flags and limits."""
-    model = params.design_model
-    return layout_vector(SMC_CONSTANTS, {
-        "h": design.h, "ha": np.stack([design.h @ a for a in design.model_matrices]),
-        "hb_inverse": design.hb_inverse, "phi": design.boundary_layer, "gains": design.gains,
-        "saturation": params.switching == "saturation", "limit": params.force_limit_n,
-        "from_scales": params.feedback_source == "scales", "d1": model.d1_m, "d2": model.d2_m,
-        "period": period_s})
+def row_times(row, a, b, c, d):
+    """``row @ [a, b, c, d]``, summed in that order."""
+    return row[0] * a + row[1] * b + row[2] * c + row[3] * d
+
+
+class SmcLaw(LawPeriod):
+    """The tracking SMC of the module docstring, one period at a time: the last S, its
+    constants (``configure``) and its period (``step``); typed by ``smc.pxd``."""
+
+    def __init__(self, previous):
+        self.previous = previous  # the feedback's memory
+        self.feedback = np.zeros(8)
+        self.sliding_1 = self.sliding_2 = 0.0
+
+    def configure(self, design, params, period_s):
+        """H, H A for sgn(v xi) = -1, 0, +1, (HB)^-1, phi_i, K_i, the switching function, the
+        force limit and the feedback's constants, from the next period on."""
+        model = params.design_model
+        self.h = np.ascontiguousarray(design.h, dtype=float)
+        self.ha = np.ascontiguousarray(np.stack([design.h @ a for a in design.model_matrices]),
+                                       dtype=float)
+        self.hb_inverse = np.ascontiguousarray(design.hb_inverse, dtype=float)
+        self.phi_1, self.phi_2 = design.boundary_layer.tolist()
+        self.k_1, self.k_2 = design.gains.tolist()
+        self.saturation = params.switching == "saturation"
+        self.limit = params.force_limit_n
+        self.from_scales = params.feedback_source == "scales"
+        self.d1, self.d2, self.period = model.d1_m, model.d2_m, period_s
+
+    @cython.locals(y=cython.double, v=cython.double, xi=cython.double, w=cython.double,
+                   s1=cython.double, s2=cython.double, switch1=cython.double,
+                   switch2=cython.double, product=cython.double, model=cython.Py_ssize_t,
+                   u1=cython.double, u2=cython.double)
+    def step(self, position, velocity, reference, injected, out):
+        """One period (``LawPeriod.step``): ``u = (HB)^-1 (H x_ref' - H A x - K sat(S/phi))``
+        plus the injected excitation, clipped."""
+        feedback = self.feedback
+        feedback_values(self.from_scales, self.d1, self.d2, self.period, position, velocity,
+                        self.previous, feedback)
+        y, v, xi, w = feedback[0], feedback[1], feedback[2], feedback[3]
+        h, ha, hb_inverse = self.h, self.ha, self.hb_inverse
+        s1 = row_times(h[0], y - reference[0], v - reference[2], xi - reference[1],
+                       w - reference[3])
+        s2 = row_times(h[1], y - reference[0], v - reference[2], xi - reference[1],
+                       w - reference[3])
+        if self.saturation:
+            switch1 = clip(s1 / self.phi_1, -1.0, 1.0)
+            switch2 = clip(s2 / self.phi_2, -1.0, 1.0)
+        else:
+            switch1, switch2 = sign(s1), sign(s2)
+        product = v * xi  # A(sgn(v xi))
+        model = 2 if product > 0.0 else 0 if product < 0.0 else 1
+        u1 = (row_times(h[0], reference[2], reference[4], reference[3], reference[5])
+              - row_times(ha[model, 0], y, v, xi, w) - self.k_1 * switch1)
+        u2 = (row_times(h[1], reference[2], reference[4], reference[3], reference[5])
+              - row_times(ha[model, 1], y, v, xi, w) - self.k_2 * switch2)
+        out[0] = (hb_inverse[0, 0] * u1 + hb_inverse[0, 1] * u2) + injected[0]
+        out[1] = (hb_inverse[1, 0] * u1 + hb_inverse[1, 1] * u2) + injected[1]
+        if not finite_pair(out):
+            return NON_FINITE_FORCE
+        self.sliding_1, self.sliding_2 = s1, s2
+        out[0] = clip(out[0], -self.limit, self.limit)
+        out[1] = clip(out[1], -self.limit, self.limit)
+        return FORCES
 
 
 class SlidingModeController:
@@ -332,25 +393,25 @@ class SlidingModeController:
         self._feedback = FeedbackEstimator(params.feedback_source, model.d1_m, model.d2_m,
                                            period_s)
         self.period_s = float(period_s)
+        self.law = SmcLaw(self._feedback.previous)
         self.warnings: list[str] = []
         self.set_parameters(params)
         self.reset()
 
     def reset(self) -> None:
-        """Forget the last scale sample."""
-        self.state = np.zeros(STATE_SIZE)
-        self._feedback.previous = self.state[FEEDBACK_MEMORY:FEEDBACK_MEMORY + 3]
+        """Forget the last scale sample and the last S."""
+        self._feedback.reset()
+        self.law.sliding_1 = self.law.sliding_2 = 0.0
 
     @property
     def sliding_variable(self) -> np.ndarray:
         """The last S (2,)."""
-        return self.state[SLIDING:SLIDING + 2].copy()
+        return np.array([self.law.sliding_1, self.law.sliding_2])
 
     @property
-    def kernel_arguments(self) -> tuple[np.ndarray, ...] | None:
-        """``smc_step``'s arguments before the measurement (None with an excitation, which is
-        computed per period outside the kernels)."""
-        return None if self.parameters.excitation.is_active else (self.state, self.constants)
+    def excitation(self) -> ExcitationSignal | None:
+        """The injected test signal, None if there is none."""
+        return self._excitation if self.parameters.excitation.is_active else None
 
     def set_parameters(self, params: SmcParameters) -> None:
         """New design from the next period on, keeping the feedback's differencing memory.
@@ -367,16 +428,14 @@ class SlidingModeController:
         self._feedback.configure(params.feedback_source, params.design_model.d1_m,
                                  params.design_model.d2_m)
         self._excitation = ExcitationSignal(params.excitation)
-        self.constants = smc_constants(design, params, self.period_s)
+        self.law.configure(design, params, self.period_s)
         self.design, self.parameters = design, params
 
     def compute(self, measurement, reference: ReferenceSample) -> np.ndarray:
         """Motor forces (2,) N, clipped to the force limit; ValueError if not finite.
 
-        By the kernel ``smc_step`` (platform_sim/kernels.c), which the in-process loop calls
-        too.
+        By ``SmcLaw.step``, which the in-process loop steps too.
         """
-        inputs = kernel_inputs(measurement, reference, self._excitation
-                               if self.parameters.excitation.is_active else None)
         out = np.empty(2)
-        return kernel_forces(smc_step(self.state, self.constants, *inputs, out), out)
+        return kernel_forces(self.law.step(*kernel_inputs(measurement, reference,
+                                                          self.excitation), out), out)

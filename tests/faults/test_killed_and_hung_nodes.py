@@ -77,16 +77,16 @@ def test_hung_controller_trips_the_plant_watchdog(tmp_path):
 def test_a_failing_plant_ends_the_run_with_the_bag_closed(tmp_path, monkeypatch):
     """The plant lives in the runner's process: a bug in it (an exception out of a callback)
     must end the run like a dead node does, with the bag complete and no process left."""
-    advance = EmulatedMachine.advance
+    period = EmulatedMachine.period
     calls = [0]
 
-    def failing_advance(self, forces):
+    def failing_period(self, f1, f2, out):
         calls[0] += 1
         if calls[0] == 1500:
             raise RuntimeError("injected plant bug")
-        return advance(self, forces)
+        return period(self, f1, f2, out)
 
-    monkeypatch.setattr(EmulatedMachine, "advance", failing_advance)
+    monkeypatch.setattr(EmulatedMachine, "period", failing_period)
     experiment = Experiment.from_dict({"name": "fault", "plant": {"fidelity": "analytical"},
                                        "trajectory": {"duration_s": 5}})
     with pytest.raises(GraphError, match=r"RuntimeError at step 1499: injected plant bug"):

@@ -11,7 +11,8 @@ ROOT = Path(__file__).parents[2]
 PACKAGES = ("platform_sim", "servo_controller", "experiment_runner")
 # Python modules -> their rosdep keys (ROS packages are their own keys). A key ending in -pip is
 # a PyPI package that rosdep installs with pip: there is no Debian package of it.
-ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
+ROSDEP_KEYS = {"cython": "cython3", "numpy": "python3-numpy", "scipy": "python3-scipy",
+               "yaml": "python3-yaml",
                "matplotlib": "python3-matplotlib", "pytest": "python3-pytest",
                "mcap": "python3-mcap-pip", "mcap_ros2": "python3-mcap-ros2-support-pip",
                "dask": "python3-distributed",  # dask.distributed (it depends on dask)

@@ -1,10 +1,10 @@
-"""The in-process run's compiled loop takes its steps exactly as the step-by-step Python path.
+"""The in-process run's compiled loop takes its steps exactly as the nodes' objects do.
 
-``run_in_process`` runs the steps in which only arithmetic happens in ``common_steps``, and
-every other one (an event, a pattern change, an alarm, a service call) through the objects
-the graph's nodes use. With ``compiled_loop=False`` every step goes the second way; both must
-give the same record to the bit, through alarms, e-stops, resets and delays, and the
-compiled loop must have taken the steps it can (else this test would prove nothing).
+``run_in_process`` steps the laws we ship in ``run_steps``, compiled with the law, alarm, drive
+and machine modules; with ``compiled_loop=False`` every step goes through
+``ServoAlarms.command`` and ``Drives.advance`` with the measurement and reference objects, as in
+the graph's nodes. Both must give the same record to the bit, through alarms, e-stops, resets
+and delays, and the compiled loop must have taken every step (else this test proves nothing).
 """
 import pytest
 
@@ -34,10 +34,9 @@ EVENTS = {80: ["servo_off"], 90: ["servo_on"], 105: ["reset_alarm"], 108: ["emer
           440: ["reset_alarm", "controller_reset_alarm"], 560: ["reset_alarm"]}
 
 CASES = {
-    "pdf, high fidelity": (cyclic("pdf", "high_fidelity"), None, 0.9),
-    # The lateral loads hover within 1 uN of zero (a kink cell in most periods): 7 of 850.
-    "smc, high fidelity (stick-slip)": (cyclic("smc", "high_fidelity"), None, 0.005),
-    "pdf, analytical": (cyclic("pdf", "analytical"), None, 0.9),
+    "pdf, high fidelity": (cyclic("pdf", "high_fidelity"), None),
+    "smc, high fidelity (stick-slip)": (cyclic("smc", "high_fidelity"), None),
+    "pdf, analytical": (cyclic("pdf", "analytical"), None),
     # the scales, both filters, a position loop every 2 ms, sync control, a delay of 1.5 periods
     "pdf, every option": (cyclic(
         "pdf", "high_fidelity", plant={"drive": {"computation_delay_s": 1.5e-3}},
@@ -45,16 +44,20 @@ CASES = {
                                "notch_frequency_hz": 250.0, "position_gain_per_s": 30.0,
                                "position_loop_period_s": 2e-3, "tandem_sync_gain": 50.0,
                                "velocity_loop_feedforward": 0.5,
-                               "acceleration_feedforward": 0.8}), None, 0.9),
+                               "acceleration_feedforward": 0.8}), None),
     "pdf, a sync alarm": (cyclic("pdf", "high_fidelity", controller_parameters={
-        "sync_error_limit_m": 1e-9}), None, 0.9),
-    "smc, alarms and service calls": (ALARMING, EVENTS, 0.5),
+        "sync_error_limit_m": 1e-9}), None),
+    "smc, alarms and service calls": (ALARMING, EVENTS),
+    # an identification's excitation, injected at the force command
+    "smc, an excitation": (cyclic("smc", "analytical", controller_parameters={"excitation": {
+        "kind": "chirp", "amplitude": 5.0, "f0_hz": 5.0, "f1_hz": 200.0,
+        "duration_s": 0.6}}), None),
 }
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_the_compiled_loop_gives_the_python_paths_record_to_the_bit(case, monkeypatch):
-    experiment, events, least_share = CASES[case]
+    experiment, events = CASES[case]
     taken = []
     step_by_step = run_in_process(experiment, drive_events=events, compiled_loop=False)
 
@@ -63,13 +66,13 @@ def test_the_compiled_loop_gives_the_python_paths_record_to_the_bit(case, monkey
         taken.append(reached - k)
         return reached
 
-    compiled = inprocess.run_common_steps
-    monkeypatch.setattr(inprocess, "run_common_steps", counted)
+    compiled = inprocess.run_steps
+    monkeypatch.setattr(inprocess, "run_steps", counted)
     record = run_in_process(experiment, drive_events=events)
     for name in RECORDED:  # bytes: signed zeros too
         assert getattr(record, name).tobytes() == getattr(step_by_step, name).tobytes(), name
     assert record.diagnostics == step_by_step.diagnostics
-    assert sum(taken) >= least_share * experiment.steps, (sum(taken), experiment.steps)
+    assert sum(taken) == experiment.steps
 
 
 def test_the_alarm_cases_do_raise_their_alarms():
