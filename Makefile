@@ -3,10 +3,13 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# A real Foxglove client for the bridge's tests (tests/live/js): @foxglove/ws-protocol on Node,
+# installed into the venv where npm is found; without it those tests skip, saying why.
+NODE_CLIENT := $(VENV)/node/node_modules/@foxglove/ws-protocol/package.json
 
 .PHONY: venv run study test test-fast bench lint clean
 
-venv: $(STAMP)
+venv: $(STAMP) $(NODE_CLIENT)
 
 # Re-install when the project's metadata, its compiled kernels or its ament layout (copied into
 # the venv: wrappers, package.xml, launch files) changes; editable, so Python edits need no
@@ -18,6 +21,13 @@ $(STAMP): pyproject.toml hatch_build.py platform_sim/kernels.c $(shell find ros 
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+$(NODE_CLIENT):
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm install --silent --no-audit --no-fund --fetch-retries=1 --prefix $(VENV)/node \
+	    @foxglove/ws-protocol@0.8.0 ws@8 \
+	  || echo "note: npm could not install @foxglove/ws-protocol: its client tests will skip"; \
+	else echo "note: no npm: the tests with @foxglove/ws-protocol's client will skip"; fi
+
 run: $(STAMP)
 	$(VENV)/bin/run-paper-experiments --results results
 
@@ -25,7 +35,7 @@ run: $(STAMP)
 study: $(STAMP)
 	$(VENV)/bin/robustness-study --full --results results
 
-test: $(STAMP)
+test: $(STAMP) $(NODE_CLIENT)
 	$(PY) -m pytest -q -p no:cacheprovider tests examples
 
 test-fast: $(STAMP)

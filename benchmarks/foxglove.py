@@ -348,6 +348,57 @@ def relay_us_per_step(steps: int = 20_000) -> dict:
     return {"no_client_us": alone, "one_client_us": connected}
 
 
+def _frame_bytes(cdr: bytes) -> int:
+    """A message's bytes on the wire: WebSocket header, opcode, subscription, log time, CDR."""
+    payload = 1 + 4 + 8 + len(cdr)
+    return payload + (2 if payload < 126 else 4 if payload < 1 << 16 else 10)
+
+
+def gate_cost_per_message(steps: int = 20_000, period_s: float = 0.0) -> dict:
+    """What the subprotocol gate (experiment_runner.foxglove_gate) costs per message relayed:
+    the CPU time of its copying threads over the messages one draining client received through
+    it, a step's three per-step messages at a time, as fast as they can be relayed or one step
+    every ``period_s`` (a live run's pace: the sender's 20 ms batches, small chunks); and the
+    wall time from the first relay to the last byte received, through the gate and straight
+    from the SDK's port."""
+    m = PlatformMeasurement(0, [0.0] * 8, [0.0] * 8, [0.0, 0.0])
+    step = ((contract.CLOCK_TOPIC, messages.clock_cdr(0)),
+            (contract.STATE_TOPIC, messages.encode_state(m)),
+            (contract.COMMAND_TOPIC, messages.encode_command(0, [0.0, 0.0])))
+    expected = steps * sum(_frame_bytes(cdr) for _, cdr in step)
+    out = {"messages": 3 * steps, "period_s": period_s,
+           "message_bytes": [len(cdr) for _, cdr in step]}
+    bridge = FoxgloveBridge(PER_STEP_TOPICS, free_port(), backlog=4 * steps)  # none dropped
+    try:
+        for path, port in (("direct", bridge.server.port), ("gate", bridge.port)):
+            client = DrainingClient(port, 10)
+            client.subscribe()
+            time.sleep(0.5)  # the subscriptions reach the server before the first relay
+            cpu_before = bridge.gate.copy_cpu_s
+            start = time.perf_counter()
+            for k in range(steps):
+                for topic, cdr in step:
+                    bridge.relay(topic, cdr, k * 1_000_000)
+                if period_s:
+                    time.sleep(max(0.0, start + (k + 1) * period_s - time.perf_counter()))
+            deadline = time.monotonic() + 60
+            while client.bytes < expected and time.monotonic() < deadline:
+                client.drain_until(time.monotonic() + 0.05)
+            out[f"{path}_wall_s"] = time.perf_counter() - start
+            out[f"{path}_complete"] = client.bytes >= expected
+            client.close()
+            if path == "gate":
+                deadline = time.monotonic() + 10
+                while bridge.gate._open and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                cpu = bridge.gate.copy_cpu_s - cpu_before
+                out["gate_cpu_us_per_message"] = cpu / (3 * steps) * 1e6
+                out["gate_cpu_us_per_step"] = cpu / steps * 1e6
+    finally:
+        bridge.close()
+    return out
+
+
 def cpu_s() -> float:
     """CPU seconds of this process (every thread: the hosted plant, the in-process bridge)
     and of its children that have ended (controller, bridge process, client, reader)."""
@@ -393,7 +444,9 @@ def bench(e: Experiment, work: Path, rounds: int) -> dict:
         "without_us", "in_process_us", "standalone_us", "in_process_ratio", "standalone_ratio",
         "dds_reader_polled_ratio", "without_cpu_us", "in_process_cpu_us", "standalone_cpu_us",
         "in_process_cpu_ratio", "standalone_cpu_ratio")}
-    return {"rounds": rows, "relay_per_step": relay_us_per_step(), **medians,
+    return {"rounds": rows, "relay_per_step": relay_us_per_step(),
+            "gate_per_message": gate_cost_per_message(),
+            "gate_per_message_paced": gate_cost_per_message(3000, 0.001), **medians,
             "paired_client_ratio": pooled_pairs([row["paired"] for row in rows])}
 
 
@@ -423,6 +476,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--alternating-client", nargs=3, metavar=("PORT", "WINDOW_S", "KIND"),
                    help="be paired_client_ratio's client (KIND: decoding, draining or "
                         "layout): print its stays as JSON")
+    p.add_argument("--gate-only", action="store_true",
+                   help="only the subprotocol gate's cost per message")
     p.add_argument("--paired-only", action="store_true",
                    help="only the paired measure, for every bridge and client kind, once "
                         "per round")
@@ -430,6 +485,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.alternating_client:
         port, window_s, kind = args.alternating_client
         print(json.dumps(alternating_client(int(port), float(window_s), kind)))
+        return 0
+    if args.gate_only:
+        print(json.dumps({"unpaced": gate_cost_per_message(),
+                          "paced_1ms": gate_cost_per_message(3000, 0.001)}, indent=2))
         return 0
     from benchmarks.run import experiment  # (benchmarks.run imports this module)
     with TemporaryDirectory() as tmp:

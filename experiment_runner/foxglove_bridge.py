@@ -7,7 +7,8 @@ Examples::
     experiment-runner --controller pdf --foxglove 8765 --output results/try   # in the runner
     bag-player results/bags/cyclic_pdf --foxglove 8765 --rate 0.1             # a replay
 
-A Foxglove WebSocket server (foxglove.websocket.v1, on the Foxglove SDK) with one channel per
+A Foxglove WebSocket server (on the Foxglove SDK; it accepts the subprotocol by either name,
+foxglove.sdk.v1 or foxglove.websocket.v1, experiment_runner.foxglove_gate) with one channel per
 topic: the topic's ros2msg schema, the same text our bags carry (experiment_runner.bag.schemas),
 and ``cdr`` encoding; every message is relayed as the CDR bytes that crossed DDS, with the log
 time a bag of this project gives it (the stamp it starts with: a step's simulated time), in
@@ -33,6 +34,7 @@ import collections
 import contextlib
 import os
 import socket
+import ssl
 import sys
 import threading
 import time
@@ -54,6 +56,7 @@ from rclpy.utilities import remove_ros_args
 
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC
 from experiment_runner.bag.schemas import SCHEMA_ENCODING, interface_file, message_definition
+from experiment_runner.foxglove_gate import SubprotocolGate
 from experiment_runner.player_node import message_class
 from experiment_runner.processes import GraphError
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
@@ -360,7 +363,8 @@ class FoxgloveBridge:
     def __init__(self, topics: dict[str, str], port: int, host: str = "127.0.0.1",
                  context: rclpy.Context | None = None,
                  subscriptions: dict[str, str] | None = None,
-                 backlog: int = DEFAULT_BACKLOG) -> None:
+                 backlog: int = DEFAULT_BACKLOG,
+                 ssl_context: ssl.SSLContext | None = None) -> None:
         self.sdk_context = foxglove.Context()
         self._calls, self._calls_in_flight = threading.Condition(), 0
         self._log, self._channels = {}, {}
@@ -379,9 +383,16 @@ class FoxgloveBridge:
                        "services": [foxglove.Service(name, schema=service_schema(type_name),
                                                      handler=self._service_handler(name))
                                     for name, type_name in SERVICES.items()]}
+        # The SDK's server on an ephemeral loopback port, behind the gate on the public one
+        # (experiment_runner.foxglove_gate: both subprotocol names, TLS).
         self.server = foxglove.start_server(
-            name="servo-emulator", host=host, port=port, supported_encodings=["cdr"],
+            name="servo-emulator", host="127.0.0.1", port=0, supported_encodings=["cdr"],
             context=self.sdk_context, message_backlog_size=backlog, **options)
+        try:
+            self.gate = SubprotocolGate(host, port, self.server.port, ssl_context)
+        except RuntimeError:
+            self.server.stop()
+            raise
         self._reports = 0
         self._outbox: collections.deque = collections.deque()  # (log, CDR bytes, log time)
         self._batch_ready, self._closing = threading.Event(), False
@@ -451,7 +462,7 @@ class FoxgloveBridge:
 
     @property
     def port(self) -> int:
-        return self.server.port
+        return self.gate.port
 
     def close(self) -> None:
         """Once the service calls under way are answered and the server had SEND_GRACE_S to
@@ -465,6 +476,7 @@ class FoxgloveBridge:
         self._sender.join()
         self._send_queued()
         time.sleep(SEND_GRACE_S)
+        self.gate.close()
         self.server.stop()
         if self.gateway is not None:
             self.gateway.close()

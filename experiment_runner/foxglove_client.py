@@ -1,4 +1,4 @@
-"""A foxglove.websocket.v1 client written from the protocol's specification on the plain
+"""A Foxglove WebSocket protocol client written from the protocol's specification on the plain
 ``websockets`` library (a test dependency): nothing of the Foxglove SDK the bridge is built on,
 so the tests and the benchmark see the bridge as Foxglove (or any other client) does.
 
@@ -7,28 +7,37 @@ and reads until the server goes, then prints how many messages it got (the bench
 """
 import contextlib
 import json
+import os
+import shutil
 import struct
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-# foxglove.websocket.v1 as the SDK (0.30) names it now: the same messages, a new name.
+# The protocol's two names: the specification's and the SDK's (0.30); the same messages. The
+# bridge accepts a client offering either, or both (experiment_runner.foxglove_gate).
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 MESSAGE_DATA, SERVICE_CALL_RESPONSE = 0x01, 0x03
 SERVICE_CALL_REQUEST = 0x02
 
 
 class ProtocolClient:
-    def __init__(self, port: int, timeout_s: float = 30.0) -> None:
+    def __init__(self, port: int, timeout_s: float = 30.0,
+                 subprotocols: list[str] | None = None, ssl_context=None) -> None:
+        """``subprotocols``: what the client offers (default: both names); with
+        ``ssl_context``, wss://."""
         deadline = time.monotonic() + timeout_s
         self._stack = contextlib.ExitStack()
         while True:
             try:
                 self.ws = self._stack.enter_context(connect(
-                    f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None,
-                    open_timeout=5))
+                    f"{'wss' if ssl_context else 'ws'}://127.0.0.1:{port}",
+                    subprotocols=SUBPROTOCOLS if subprotocols is None else subprotocols,
+                    max_size=None, open_timeout=5, ssl=ssl_context))
                 break
             except OSError:
                 if time.monotonic() > deadline:
@@ -129,6 +138,43 @@ class ProtocolClient:
         return self.wait_for(lambda: next(
             (m for m in self.json_ops if m.get("callId") == call and m["op"] in (
                 "serviceCallResponse", "serviceCallFailure")), None), 20, f"call {call}")
+
+
+# Foxglove's own TypeScript client (@foxglove/ws-protocol), installed by `make venv` where npm is.
+NODE_MODULES = Path(sys.prefix) / "node" / "node_modules"
+WS_PROTOCOL_SCRIPT = Path(__file__).resolve().parents[1] / "tests/live/js/ws_protocol_client.js"
+
+
+def ws_protocol_missing() -> str | None:
+    """Why @foxglove/ws-protocol's client cannot run here, or None."""
+    if shutil.which("node") is None:
+        return "node is not installed"
+    if not (NODE_MODULES / "@foxglove/ws-protocol/package.json").is_file():
+        return f"@foxglove/ws-protocol is not in {NODE_MODULES} (make venv installs it with npm)"
+    if not WS_PROTOCOL_SCRIPT.is_file():
+        return f"{WS_PROTOCOL_SCRIPT} is missing (not a source checkout)"
+    return None
+
+
+def start_ws_protocol_client(port: int, topics: list[str], min_messages: int = 1,
+                             timeout_s: float = 30.0, subprotocol: str | None = None,
+                             ) -> subprocess.Popen:
+    """@foxglove/ws-protocol's FoxgloveClient, subscribed to ``topics``; its JSON result is the
+    one line it prints (``ws_protocol_result``)."""
+    command = ["node", str(WS_PROTOCOL_SCRIPT), f"ws://127.0.0.1:{port}", ",".join(topics),
+               str(min_messages), str(timeout_s)] + ([subprotocol] if subprotocol else [])
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "NODE_PATH": str(NODE_MODULES)})
+
+
+def ws_protocol_result(process: subprocess.Popen, timeout_s: float) -> dict:
+    out, err = process.communicate(timeout=timeout_s)
+    lines = out.strip().splitlines()
+    if not lines:
+        raise AssertionError(f"the ws-protocol client printed nothing; stderr: {err}")
+    result = json.loads(lines[-1])
+    result["returncode"] = process.returncode
+    return result
 
 
 def main(argv: list[str] | None = None) -> int:

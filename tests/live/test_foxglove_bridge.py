@@ -36,6 +36,7 @@ from experiment_runner.foxglove_bridge import (
     split_parameter_name,
 )
 from experiment_runner.foxglove_client import ProtocolClient
+from experiment_runner.foxglove_gate import LEGACY_SUBPROTOCOL, SDK_SUBPROTOCOL
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.inprocess import run_in_process
 from experiment_runner.player_node import raw_messages
@@ -119,9 +120,9 @@ def test_runner_bridge_relays_tunes_the_gain_and_stops_the_platform(tmp_path):
          "--experiment", str(experiment_file)],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        client = ProtocolClient(port)
+        client = ProtocolClient(port, subprotocols=[LEGACY_SUBPROTOCOL])  # as ws-protocol's
         client.wait_for(lambda: set(CONTRACT_TOPICS) <= set(client.channels), 30, "channels")
-        assert client.ws.subprotocol in ("foxglove.websocket.v1", "foxglove.sdk.v1")
+        assert client.ws.subprotocol == LEGACY_SUBPROTOCOL
         assert {"parameters", "services"} <= set(client.server_info["capabilities"])
         for topic, type_name in CONTRACT_TOPICS.items():
             channel = client.channels[topic]
@@ -199,7 +200,7 @@ def test_the_standalone_bridge_reads_a_per_step_topic_only_while_a_client_watche
                        "the bridge's event subscriptions")
     idle = dict.fromkeys(PER_STEP_TOPICS, 0)
     assert readers() == idle
-    client = ProtocolClient(port)
+    client = ProtocolClient(port, subprotocols=[SDK_SUBPROTOCOL])
     try:
         client.wait_for(lambda: set(PER_STEP_TOPICS) <= set(client.channels), 30, "channels")
         watching = {**idle, contract.STATE_TOPIC: 1}
@@ -389,7 +390,7 @@ def test_the_player_serves_the_bag_it_replays(baseline, tmp_path):
              "--rate", "0.5"],
             env=graph_environment(lease.domain_id), stderr=subprocess.PIPE, text=True)
         try:
-            client = ProtocolClient(port)
+            client = ProtocolClient(port, subprotocols=[LEGACY_SUBPROTOCOL])
             client.wait_for(lambda: contract.STATE_TOPIC in client.channels, 20, "channels")
             states = client.subscribe(contract.STATE_TOPIC)
             client.wait_for(lambda: len(client.messages.get(states, [])) >= experiment.steps,
