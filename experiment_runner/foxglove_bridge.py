@@ -38,7 +38,7 @@ import ssl
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 
 import foxglove
@@ -314,10 +314,14 @@ def split_parameter_name(full: str) -> tuple[str, str]:
 
 
 class _Listener(foxglove.websocket.ServerListener):
-    """The protocol's parameter requests, answered through the gateway."""
+    """A subscription to a latched channel, answered with its last message; the protocol's
+    parameter requests, answered through the gateway (offered only with control)."""
 
     def __init__(self, bridge: "FoxgloveBridge") -> None:
         self.bridge = bridge
+
+    def on_subscribe(self, client, channel):
+        self.bridge.deliver_latched(channel.topic)
 
     def on_get_parameters(self, client, param_names, request_id=None):
         gateway = self.bridge.gateway
@@ -364,8 +368,13 @@ class FoxgloveBridge:
                  context: rclpy.Context | None = None,
                  subscriptions: dict[str, str] | None = None,
                  backlog: int = DEFAULT_BACKLOG,
-                 ssl_context: ssl.SSLContext | None = None) -> None:
+                 ssl_context: ssl.SSLContext | None = None,
+                 latched: Collection[str] | None = None) -> None:
+        """``latched``: the transient-local topics (default: those of LATCHED_TOPICS relayed),
+        whose last message a client gets when it subscribes (``deliver_latched``)."""
         self.sdk_context = foxglove.Context()
+        self._latched = set(LATCHED_TOPICS if latched is None else latched) & set(topics)
+        self._last: dict[str, tuple[bytes, int]] = {}  # latched topic -> (CDR, log time)
         self._calls, self._calls_in_flight = threading.Condition(), 0
         self._log, self._channels = {}, {}
         for topic, type_name in topics.items():
@@ -374,15 +383,14 @@ class FoxgloveBridge:
                                        context=self.sdk_context)
             self._log[topic], self._channels[topic] = channel.base.log, channel
         self.gateway = None
-        options = {}
+        options = {"server_listener": _Listener(self)}
         if context is not None:
             self.gateway = GraphGateway(context, subscriptions or {}, self._from_graph,
                                         lambda topic: self._channels[topic].has_sinks())
-            options = {"capabilities": [Capability.Parameters, Capability.Services],
-                       "server_listener": _Listener(self),
-                       "services": [foxglove.Service(name, schema=service_schema(type_name),
-                                                     handler=self._service_handler(name))
-                                    for name, type_name in SERVICES.items()]}
+            options |= {"capabilities": [Capability.Parameters, Capability.Services],
+                        "services": [foxglove.Service(name, schema=service_schema(type_name),
+                                                      handler=self._service_handler(name))
+                                     for name, type_name in SERVICES.items()]}
         # The SDK's server on an ephemeral loopback port, behind the gate on the public one
         # (experiment_runner.foxglove_gate: both subprotocol names, TLS).
         self.server = foxglove.start_server(
@@ -418,9 +426,22 @@ class FoxgloveBridge:
         """Queue one message for the clients (sent within SEND_INTERVAL_S, in order)."""
         log = self._log.get(topic)
         if log is not None:
+            if topic in self._latched:
+                self._last[topic] = (cdr, log_time_ns)
             self._outbox.append((log, cdr, log_time_ns))
             if len(self._outbox) >= SEND_BATCH:
                 self._batch_ready.set()
+
+    def deliver_latched(self, topic: str) -> None:
+        """A latched topic's last message, sent again at once: what a transient-local reader
+        joining late gets from DDS (one that subscribes before the first message gets it as
+        it is relayed). foxglove-sdk 0.30's Python API does not say which of its sinks a client
+        is (``Client.id`` is not the sink id ``Channel.log`` takes), so the message goes to
+        every client subscribed to the channel: one that was already gets it once more, the
+        same bytes with the same log time."""
+        last = self._last.get(topic)
+        if last is not None:
+            self._log[topic](*last)
 
     def _send_batches(self) -> None:
         while not self._closing:
@@ -513,7 +534,10 @@ def for_player(player, port: int) -> FoxgloveBridge:
               for topic, publisher in player.publishers_by_topic.items()}
     if player.clock_publisher is not None:
         topics[contract.CLOCK_TOPIC] = PER_STEP_TOPICS[contract.CLOCK_TOPIC]
-    bridge = FoxgloveBridge(topics, port)
+    latched = {topic for topic, publisher in player.publishers_by_topic.items()
+               if publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL}
+    latched |= LATCHED_TOPICS.keys()  # as the runner relays them, whatever the bag recorded
+    bridge = FoxgloveBridge(topics, port, latched=latched)
     player.tap = bridge.relay
     print(f"foxglove bridge: ws://127.0.0.1:{bridge.port}", file=sys.stderr, flush=True)
     return bridge

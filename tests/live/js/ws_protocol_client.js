@@ -16,9 +16,12 @@ const client = new FoxgloveClient({ ws });
 const result = { subprotocol: null, capabilities: null, messages: {}, statuses: [], errors: [] };
 const bySubscription = new Map();
 
+let finished = false;
 function finish(code) {
-  process.stdout.write(JSON.stringify(result) + "\n");
-  process.exit(code);
+  if (finished) return;
+  finished = true;
+  // exit once the line is written: a pipe's writes are asynchronous
+  process.stdout.write(JSON.stringify(result) + "\n", () => process.exit(code));
 }
 
 function done() {
