@@ -27,11 +27,15 @@ through the nodes' own parameter services: their range checks and validation app
 refusal comes back to the client as an error status naming the parameter and the reason (the
 value it then shows is the node's, unchanged). The services capability calls
 /platform/servo_on, /platform/emergency_stop and /platform/reset_alarm. Every change a node
-accepts is on /parameter_events, which the runner records.
+accepts is on /parameter_events, which the runner records. Control is offered on a loopback
+address only (the runner's and the player's bridges listen on 127.0.0.1); on any other
+``--host`` the bridge is view only unless ``--allow-control`` is given, and its start-up line
+says which. ``--certfile``/``--keyfile``: wss:// (TLS). Clients and layouts: docs/foxglove.md.
 """
 import argparse
 import collections
 import contextlib
+import ipaddress
 import os
 import socket
 import ssl
@@ -56,7 +60,7 @@ from rclpy.utilities import remove_ros_args
 
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC
 from experiment_runner.bag.schemas import SCHEMA_ENCODING, interface_file, message_definition
-from experiment_runner.foxglove_gate import SubprotocolGate
+from experiment_runner.foxglove_gate import SubprotocolGate, tls_context
 from experiment_runner.player_node import message_class
 from experiment_runner.processes import GraphError
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
@@ -369,9 +373,11 @@ class FoxgloveBridge:
                  subscriptions: dict[str, str] | None = None,
                  backlog: int = DEFAULT_BACKLOG,
                  ssl_context: ssl.SSLContext | None = None,
-                 latched: Collection[str] | None = None) -> None:
+                 latched: Collection[str] | None = None, allow_control: bool = True) -> None:
         """``latched``: the transient-local topics (default: those of LATCHED_TOPICS relayed),
-        whose last message a client gets when it subscribes (``deliver_latched``)."""
+        whose last message a client gets when it subscribes (``deliver_latched``).
+        ``allow_control`` False: view only, the graph's parameters and services are not offered
+        (the SDK refuses a client's requests for them), whatever ``context``."""
         self.sdk_context = foxglove.Context()
         self._latched = set(LATCHED_TOPICS if latched is None else latched) & set(topics)
         self._last: dict[str, tuple[bytes, int]] = {}  # latched topic -> (CDR, log time)
@@ -384,9 +390,11 @@ class FoxgloveBridge:
             self._log[topic], self._channels[topic] = channel.base.log, channel
         self.gateway = None
         options = {"server_listener": _Listener(self)}
+        self.control = context is not None and allow_control
         if context is not None:
             self.gateway = GraphGateway(context, subscriptions or {}, self._from_graph,
                                         lambda topic: self._channels[topic].has_sinks())
+        if self.control:
             options |= {"capabilities": [Capability.Parameters, Capability.Services],
                         "services": [foxglove.Service(name, schema=service_schema(type_name),
                                                       handler=self._service_handler(name))
@@ -394,7 +402,8 @@ class FoxgloveBridge:
         # The SDK's server on an ephemeral loopback port, behind the gate on the public one
         # (experiment_runner.foxglove_gate: both subprotocol names, TLS).
         self.server = foxglove.start_server(
-            name="servo-emulator", host="127.0.0.1", port=0, supported_encodings=["cdr"],
+            name="servo-emulator" if self.control or context is None else VIEW_ONLY_NAME,
+            host="127.0.0.1", port=0, supported_encodings=["cdr"],
             context=self.sdk_context, message_backlog_size=backlog, **options)
         try:
             self.gate = SubprotocolGate(host, port, self.server.port, ssl_context)
@@ -414,7 +423,7 @@ class FoxgloveBridge:
         """A message the gateway received: relayed, and a parameter event also pushed to the
         clients watching those parameters (a change made with ``ros2 param set`` included)."""
         self.relay(topic, cdr, log_time_ns)
-        if topic == PARAMETER_EVENTS_TOPIC:
+        if topic == PARAMETER_EVENTS_TOPIC and self.control:
             event = deserialize_message(cdr, ParameterEvent)
             values = [foxglove_parameter(f"{event.node}.{p.name}",
                                          parameter_value_to_python(p.value))
@@ -543,6 +552,34 @@ def for_player(player, port: int) -> FoxgloveBridge:
     return bridge
 
 
+VIEW_ONLY_NAME = ("servo-emulator (view only: parameters and services need the bridge on the"
+                  " loopback address, or --allow-control)")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether every address ``host`` names is a loopback one (0.0.0.0, '' and :: are every
+    interface; a name is resolved). A name that does not resolve: ValueError."""
+    if host in ("", "0.0.0.0", "::"):
+        return False
+    try:
+        addresses = {info[4][0] for info in socket.getaddrinfo(host, None)}
+    except socket.gaierror as exc:
+        raise ValueError(f"--host {host}: {exc.strerror}") from None
+    return all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addresses)
+
+
+def control_decision(host: str, allow_control: bool) -> tuple[bool, str]:
+    """Whether the bridge on ``host`` offers the graph's parameters and services, and the
+    start-up line's words for it."""
+    if is_loopback(host):
+        return True, "control (parameters, services) on the loopback address"
+    if allow_control:
+        return True, (f"control (parameters, services) on {host}: --allow-control, anyone who "
+                      "reaches this port can change gains and stop the platform")
+    return False, (f"view only: parameters and services are not offered on {host} "
+                   "(--allow-control to offer them there)")
+
+
 CPU_PRIORITIES = ("idle", "normal")
 
 
@@ -571,7 +608,14 @@ def parser() -> argparse.ArgumentParser:
                                 epilog=__doc__.split("\n\n", 1)[1],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: local)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default: local); on any other than a loopback "
+                        "address the bridge is view only unless --allow-control is given")
+    p.add_argument("--allow-control", action="store_true",
+                   help="offer the graph's parameters and services (gains, e-stop, servo on, "
+                        "reset) on a non-loopback --host too")
+    p.add_argument("--certfile", help="PEM certificate: serve wss:// (TLS), with --keyfile")
+    p.add_argument("--keyfile", help="PEM private key of --certfile")
     p.add_argument("--topics", nargs="+", default=[],
                    help="other topics to relay (standard types, found on the graph)")
     p.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG,
@@ -600,6 +644,16 @@ def main(argv: list[str] | None = None) -> int:
         print("foxglove-bridge: invalid arguments: --backlog must be positive, --port a port",
               file=sys.stderr)
         return 2
+    if (args.certfile is None) != (args.keyfile is None):
+        print("foxglove-bridge: invalid arguments: --certfile and --keyfile go together",
+              file=sys.stderr)
+        return 2
+    try:
+        control, control_words = control_decision(args.host, args.allow_control)
+        ssl_context = (tls_context(args.certfile, args.keyfile) if args.certfile else None)
+    except ValueError as exc:
+        print(f"foxglove-bridge: {exc}", file=sys.stderr)
+        return 2
     priority = lower_cpu_priority() if args.cpu_priority == "idle" else "normal"
     stop_on_signals()
     rclpy.init(args=argv)
@@ -613,9 +667,11 @@ def main(argv: list[str] | None = None) -> int:
             topics.update(_other_topics(probe, args.topics))
             probe.destroy_node()
         bridge = FoxgloveBridge(topics, args.port, args.host, context=context,
-                                subscriptions=topics, backlog=args.backlog)
-        print(f"foxglove-bridge: ws://{args.host}:{bridge.port}, {len(topics)} topics, CPU"
-              f" priority {priority}", file=sys.stderr, flush=True)
+                                subscriptions=topics, backlog=args.backlog,
+                                ssl_context=ssl_context, allow_control=control)
+        scheme = "wss" if ssl_context else "ws"
+        print(f"foxglove-bridge: {scheme}://{args.host}:{bridge.port}, {len(topics)} topics, "
+              f"CPU priority {priority}; {control_words}", file=sys.stderr, flush=True)
         while context.ok():  # until SIGINT or SIGTERM (rclpy's handlers shut it down)
             time.sleep(0.1)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
