@@ -22,9 +22,11 @@ protocol's channels, subscriptions, parameters and services again, on every mess
 the gate is the least code that changes the one header the SDK will not accept.
 
 With ``ssl_context`` the gate terminates TLS (``wss://``) and talks to the SDK in the clear over
-loopback.
+loopback; a TLS connection is copied both ways by one thread (an SSL socket must not be used by
+two at once).
 """
 import contextlib
+import select
 import socket
 import ssl
 import sys
@@ -96,7 +98,8 @@ class SubprotocolGate:
                  ssl_context: ssl.SSLContext | None = None) -> None:
         self.upstream_port, self.ssl_context = upstream_port, ssl_context
         try:
-            self._listener = socket.create_server((host, port), backlog=16)
+            family = socket.AF_INET6 if ":" in host else socket.AF_INET
+            self._listener = socket.create_server((host, port), family=family, backlog=16)
         except OSError as exc:
             raise RuntimeError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
         self._listener.settimeout(0.2)
@@ -147,6 +150,9 @@ class SubprotocolGate:
             client.sendall(rewrite_response(response, answer_as) + rest)
             client.settimeout(None)
             upstream.settimeout(None)
+            if isinstance(client, ssl.SSLSocket):
+                self._copy_tls(client, upstream)
+                return
             back = threading.Thread(target=self._copy, args=(upstream, client),
                                     name="foxglove-gate-out", daemon=True)
             back.start()
@@ -178,13 +184,38 @@ class SubprotocolGate:
             pass
         finally:
             with contextlib.suppress(OSError):
-                if isinstance(target, ssl.SSLSocket):
-                    target.close()
-                else:
-                    target.shutdown(socket.SHUT_WR)
-            with self._lock:
-                self.copied_bytes += copied
-                self.copy_cpu_s += time.thread_time() - started
+                target.shutdown(socket.SHUT_WR)
+            self._count(copied, started)
+
+    def _copy_tls(self, client: ssl.SSLSocket, upstream: socket.socket) -> None:
+        """Both ways in one thread: an SSL socket must not be read and written from two
+        threads at once. What TLS already decrypted (``pending``) is read before waiting."""
+        started, copied = time.thread_time(), 0
+        buffer = memoryview(bytearray(CHUNK))
+        try:
+            while True:
+                readable = [client] if client.pending() else select.select(
+                    [client, upstream], [], [])[0]
+                if upstream in readable:
+                    n = upstream.recv_into(buffer)
+                    if not n:
+                        break
+                    client.sendall(buffer[:n])
+                    copied += n
+                if client in readable:
+                    data = client.recv(CHUNK)
+                    if not data:
+                        break
+                    upstream.sendall(data)
+        except (OSError, ValueError):  # a socket closed under us (close())
+            pass
+        finally:
+            self._count(copied, started)
+
+    def _count(self, copied: int, started: float) -> None:
+        with self._lock:
+            self.copied_bytes += copied
+            self.copy_cpu_s += time.thread_time() - started
 
     def close(self) -> None:
         with self._lock:

@@ -8,6 +8,7 @@ import time
 
 import pytest
 from websockets.exceptions import InvalidStatus
+from websockets.sync.client import connect
 
 from experiment_runner.foxglove_bridge import FoxgloveBridge, free_port
 from experiment_runner.foxglove_client import (
@@ -131,3 +132,17 @@ def test_foxgloves_own_client_connects_and_receives(bridge, offered):
     assert received["count"] >= 5 and received["encoding"] == "cdr"
     assert received["logTime"] == "7000000"
     assert base64.b64decode(received["data"]) == data
+
+
+def test_an_ipv6_address_is_served():
+    try:
+        bridge = FoxgloveBridge({"/chatter": "std_msgs/msg/String"}, free_port(), host="::1")
+    except RuntimeError as exc:
+        pytest.skip(f"no IPv6 loopback here: {exc}")
+    try:
+        with connect(f"ws://[::1]:{bridge.port}", subprotocols=[LEGACY_SUBPROTOCOL],
+                     open_timeout=5) as ws:
+            assert ws.subprotocol == LEGACY_SUBPROTOCOL
+            assert '"op":"serverInfo"' in ws.recv(timeout=5)
+    finally:
+        bridge.close()
