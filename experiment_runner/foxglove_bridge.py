@@ -7,7 +7,8 @@ Examples::
     experiment-runner --controller pdf --foxglove 8765 --output results/try   # in the runner
     bag-player results/bags/cyclic_pdf --foxglove 8765 --rate 0.1             # a replay
 
-A Foxglove WebSocket server (foxglove.websocket.v1, on the Foxglove SDK) with one channel per
+A Foxglove WebSocket server (on the Foxglove SDK; it accepts the subprotocol by either name,
+foxglove.sdk.v1 or foxglove.websocket.v1, experiment_runner.foxglove_gate) with one channel per
 topic: the topic's ros2msg schema, the same text our bags carry (experiment_runner.bag.schemas),
 and ``cdr`` encoding; every message is relayed as the CDR bytes that crossed DDS, with the log
 time a bag of this project gives it (the stamp it starts with: a step's simulated time), in
@@ -26,17 +27,22 @@ through the nodes' own parameter services: their range checks and validation app
 refusal comes back to the client as an error status naming the parameter and the reason (the
 value it then shows is the node's, unchanged). The services capability calls
 /platform/servo_on, /platform/emergency_stop and /platform/reset_alarm. Every change a node
-accepts is on /parameter_events, which the runner records.
+accepts is on /parameter_events, which the runner records. Control is offered on a loopback
+address only (the runner's and the player's bridges listen on 127.0.0.1); on any other
+``--host`` the bridge is view only unless ``--allow-control`` is given, and its start-up line
+says which. ``--certfile``/``--keyfile``: wss:// (TLS). Clients and layouts: docs/foxglove.md.
 """
 import argparse
 import collections
 import contextlib
+import ipaddress
 import os
 import socket
+import ssl
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 
 import foxglove
@@ -54,6 +60,7 @@ from rclpy.utilities import remove_ros_args
 
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC
 from experiment_runner.bag.schemas import SCHEMA_ENCODING, interface_file, message_definition
+from experiment_runner.foxglove_gate import SubprotocolGate, tls_context
 from experiment_runner.player_node import message_class
 from experiment_runner.processes import GraphError
 from experiment_runner.recorder import PARAMETER_EVENTS_TOPIC, leading_stamp_ns
@@ -311,10 +318,14 @@ def split_parameter_name(full: str) -> tuple[str, str]:
 
 
 class _Listener(foxglove.websocket.ServerListener):
-    """The protocol's parameter requests, answered through the gateway."""
+    """A subscription to a latched channel, answered with its last message; the protocol's
+    parameter requests, answered through the gateway (offered only with control)."""
 
     def __init__(self, bridge: "FoxgloveBridge") -> None:
         self.bridge = bridge
+
+    def on_subscribe(self, client, channel):
+        self.bridge.deliver_latched(channel.topic)
 
     def on_get_parameters(self, client, param_names, request_id=None):
         gateway = self.bridge.gateway
@@ -360,8 +371,16 @@ class FoxgloveBridge:
     def __init__(self, topics: dict[str, str], port: int, host: str = "127.0.0.1",
                  context: rclpy.Context | None = None,
                  subscriptions: dict[str, str] | None = None,
-                 backlog: int = DEFAULT_BACKLOG) -> None:
+                 backlog: int = DEFAULT_BACKLOG,
+                 ssl_context: ssl.SSLContext | None = None,
+                 latched: Collection[str] | None = None, allow_control: bool = True) -> None:
+        """``latched``: the transient-local topics (default: those of LATCHED_TOPICS relayed),
+        whose last message a client gets when it subscribes (``deliver_latched``).
+        ``allow_control`` False: view only, the graph's parameters and services are not offered
+        (the SDK refuses a client's requests for them), whatever ``context``."""
         self.sdk_context = foxglove.Context()
+        self._latched = set(LATCHED_TOPICS if latched is None else latched) & set(topics)
+        self._last: dict[str, tuple[bytes, int]] = {}  # latched topic -> (CDR, log time)
         self._calls, self._calls_in_flight = threading.Condition(), 0
         self._log, self._channels = {}, {}
         for topic, type_name in topics.items():
@@ -370,18 +389,27 @@ class FoxgloveBridge:
                                        context=self.sdk_context)
             self._log[topic], self._channels[topic] = channel.base.log, channel
         self.gateway = None
-        options = {}
+        options = {"server_listener": _Listener(self)}
+        self.control = context is not None and allow_control
         if context is not None:
             self.gateway = GraphGateway(context, subscriptions or {}, self._from_graph,
                                         lambda topic: self._channels[topic].has_sinks())
-            options = {"capabilities": [Capability.Parameters, Capability.Services],
-                       "server_listener": _Listener(self),
-                       "services": [foxglove.Service(name, schema=service_schema(type_name),
-                                                     handler=self._service_handler(name))
-                                    for name, type_name in SERVICES.items()]}
+        if self.control:
+            options |= {"capabilities": [Capability.Parameters, Capability.Services],
+                        "services": [foxglove.Service(name, schema=service_schema(type_name),
+                                                      handler=self._service_handler(name))
+                                     for name, type_name in SERVICES.items()]}
+        # The SDK's server on an ephemeral loopback port, behind the gate on the public one
+        # (experiment_runner.foxglove_gate: both subprotocol names, TLS).
         self.server = foxglove.start_server(
-            name="servo-emulator", host=host, port=port, supported_encodings=["cdr"],
+            name="servo-emulator" if self.control or context is None else VIEW_ONLY_NAME,
+            host="127.0.0.1", port=0, supported_encodings=["cdr"],
             context=self.sdk_context, message_backlog_size=backlog, **options)
+        try:
+            self.gate = SubprotocolGate(host, port, self.server.port, ssl_context)
+        except RuntimeError:
+            self.server.stop()
+            raise
         self._reports = 0
         self._outbox: collections.deque = collections.deque()  # (log, CDR bytes, log time)
         self._batch_ready, self._closing = threading.Event(), False
@@ -395,7 +423,7 @@ class FoxgloveBridge:
         """A message the gateway received: relayed, and a parameter event also pushed to the
         clients watching those parameters (a change made with ``ros2 param set`` included)."""
         self.relay(topic, cdr, log_time_ns)
-        if topic == PARAMETER_EVENTS_TOPIC:
+        if topic == PARAMETER_EVENTS_TOPIC and self.control:
             event = deserialize_message(cdr, ParameterEvent)
             values = [foxglove_parameter(f"{event.node}.{p.name}",
                                          parameter_value_to_python(p.value))
@@ -407,9 +435,22 @@ class FoxgloveBridge:
         """Queue one message for the clients (sent within SEND_INTERVAL_S, in order)."""
         log = self._log.get(topic)
         if log is not None:
+            if topic in self._latched:
+                self._last[topic] = (cdr, log_time_ns)
             self._outbox.append((log, cdr, log_time_ns))
             if len(self._outbox) >= SEND_BATCH:
                 self._batch_ready.set()
+
+    def deliver_latched(self, topic: str) -> None:
+        """A latched topic's last message, sent again at once: what a transient-local reader
+        joining late gets from DDS (one that subscribes before the first message gets it as
+        it is relayed). foxglove-sdk 0.30's Python API does not say which of its sinks a client
+        is (``Client.id`` is not the sink id ``Channel.log`` takes), so the message goes to
+        every client subscribed to the channel: one that was already gets it once more, the
+        same bytes with the same log time."""
+        last = self._last.get(topic)
+        if last is not None:
+            self._log[topic](*last)
 
     def _send_batches(self) -> None:
         while not self._closing:
@@ -451,7 +492,7 @@ class FoxgloveBridge:
 
     @property
     def port(self) -> int:
-        return self.server.port
+        return self.gate.port
 
     def close(self) -> None:
         """Once the service calls under way are answered and the server had SEND_GRACE_S to
@@ -465,6 +506,7 @@ class FoxgloveBridge:
         self._sender.join()
         self._send_queued()
         time.sleep(SEND_GRACE_S)
+        self.gate.close()
         self.server.stop()
         if self.gateway is not None:
             self.gateway.close()
@@ -501,10 +543,41 @@ def for_player(player, port: int) -> FoxgloveBridge:
               for topic, publisher in player.publishers_by_topic.items()}
     if player.clock_publisher is not None:
         topics[contract.CLOCK_TOPIC] = PER_STEP_TOPICS[contract.CLOCK_TOPIC]
-    bridge = FoxgloveBridge(topics, port)
+    latched = {topic for topic, publisher in player.publishers_by_topic.items()
+               if publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL}
+    latched |= LATCHED_TOPICS.keys()  # as the runner relays them, whatever the bag recorded
+    bridge = FoxgloveBridge(topics, port, latched=latched)
     player.tap = bridge.relay
     print(f"foxglove bridge: ws://127.0.0.1:{bridge.port}", file=sys.stderr, flush=True)
     return bridge
+
+
+VIEW_ONLY_NAME = ("servo-emulator (view only: parameters and services need the bridge on the"
+                  " loopback address, or --allow-control)")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether every address ``host`` names is a loopback one (0.0.0.0, '' and :: are every
+    interface; a name is resolved). A name that does not resolve: ValueError."""
+    if host in ("", "0.0.0.0", "::"):
+        return False
+    try:
+        addresses = {info[4][0] for info in socket.getaddrinfo(host, None)}
+    except socket.gaierror as exc:
+        raise ValueError(f"--host {host}: {exc.strerror}") from None
+    return all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addresses)
+
+
+def control_decision(host: str, allow_control: bool) -> tuple[bool, str]:
+    """Whether the bridge on ``host`` offers the graph's parameters and services, and the
+    start-up line's words for it."""
+    if is_loopback(host):
+        return True, "control (parameters, services) on the loopback address"
+    if allow_control:
+        return True, (f"control (parameters, services) on {host}: --allow-control, anyone who "
+                      "reaches this port can change gains and stop the platform")
+    return False, (f"view only: parameters and services are not offered on {host} "
+                   "(--allow-control to offer them there)")
 
 
 CPU_PRIORITIES = ("idle", "normal")
@@ -535,7 +608,14 @@ def parser() -> argparse.ArgumentParser:
                                 epilog=__doc__.split("\n\n", 1)[1],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: local)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default: local); on any other than a loopback "
+                        "address the bridge is view only unless --allow-control is given")
+    p.add_argument("--allow-control", action="store_true",
+                   help="offer the graph's parameters and services (gains, e-stop, servo on, "
+                        "reset) on a non-loopback --host too")
+    p.add_argument("--certfile", help="PEM certificate: serve wss:// (TLS), with --keyfile")
+    p.add_argument("--keyfile", help="PEM private key of --certfile")
     p.add_argument("--topics", nargs="+", default=[],
                    help="other topics to relay (standard types, found on the graph)")
     p.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG,
@@ -564,6 +644,16 @@ def main(argv: list[str] | None = None) -> int:
         print("foxglove-bridge: invalid arguments: --backlog must be positive, --port a port",
               file=sys.stderr)
         return 2
+    if (args.certfile is None) != (args.keyfile is None):
+        print("foxglove-bridge: invalid arguments: --certfile and --keyfile go together",
+              file=sys.stderr)
+        return 2
+    try:
+        control, control_words = control_decision(args.host, args.allow_control)
+        ssl_context = (tls_context(args.certfile, args.keyfile) if args.certfile else None)
+    except ValueError as exc:
+        print(f"foxglove-bridge: {exc}", file=sys.stderr)
+        return 2
     priority = lower_cpu_priority() if args.cpu_priority == "idle" else "normal"
     stop_on_signals()
     rclpy.init(args=argv)
@@ -577,9 +667,11 @@ def main(argv: list[str] | None = None) -> int:
             topics.update(_other_topics(probe, args.topics))
             probe.destroy_node()
         bridge = FoxgloveBridge(topics, args.port, args.host, context=context,
-                                subscriptions=topics, backlog=args.backlog)
-        print(f"foxglove-bridge: ws://{args.host}:{bridge.port}, {len(topics)} topics, CPU"
-              f" priority {priority}", file=sys.stderr, flush=True)
+                                subscriptions=topics, backlog=args.backlog,
+                                ssl_context=ssl_context, allow_control=control)
+        scheme = "wss" if ssl_context else "ws"
+        print(f"foxglove-bridge: {scheme}://{args.host}:{bridge.port}, {len(topics)} topics, "
+              f"CPU priority {priority}; {control_words}", file=sys.stderr, flush=True)
         while context.ok():  # until SIGINT or SIGTERM (rclpy's handlers shut it down)
             time.sleep(0.1)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
