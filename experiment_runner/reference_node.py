@@ -17,7 +17,6 @@ import dataclasses
 import sys
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectory
 
@@ -25,7 +24,7 @@ from experiment_runner.trajectories import TrajectorySpec, sample
 from platform_sim import contract
 from platform_sim.node_main import spin_node
 from platform_sim.parameter_spec import build_dataclass, field_spec
-from platform_sim.ros_parameters import ParameterSet
+from platform_sim.ros_parameters import ParameterNode, ParameterSet
 from servo_controller.trajectory_layout import trajectory_cdr
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -33,7 +32,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 _UNITS = ("_m", "_s")  # --amplitude for amplitude_m, --cycle-period for cycle_period_s
 
 
-class ReferenceNode(Node):
+class ReferenceNode(ParameterNode):
     def __init__(self, defaults: TrajectorySpec, period_s: float) -> None:
         super().__init__("reference")
         self.declare_parameter("period_s", period_s, ParameterDescriptor(

@@ -19,7 +19,6 @@ from collections.abc import Callable
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -36,7 +35,8 @@ from platform_sim.loop_entities import (
 )
 from platform_sim.machine import PlantFault
 from platform_sim.node_main import spin_node
-from platform_sim.ros_parameters import ParameterSet
+from platform_sim.rejections import RejectionWarning
+from platform_sim.ros_parameters import ParameterNode, ParameterSet
 
 # Why a command is refused (counted on /diagnostics): decoder, lockstep protocol, model.
 REJECTIONS = ("malformed_command", "unaligned_stamp", "duplicate_stamp", "future_stamp",
@@ -50,7 +50,7 @@ def _no_tap(topic: str, cdr: bytes, stamp_ns: int) -> None:
     """The tap of a plant nobody records in-process."""
 
 
-class PlantNode(Node):
+class PlantNode(ParameterNode):
     def __init__(self, tap: StepTap = _no_tap, **node_options) -> None:
         super().__init__("platform_sim", **node_options)
         self._tap = tap
@@ -62,6 +62,7 @@ class PlantNode(Node):
         self.drives = Drives(self.machine, loop.saturation_alarm_s)
         self.protocol = LockstepProtocol(self.machine.period_ns, loop.max_steps)
         self.last_reason = ""
+        self.rejections = RejectionWarning("commands")  # the WARN of rejected commands
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._waiting_since = time.monotonic()
         self._loop_started = self.loop_wall_s = 0.0  # wall time of steps 1..last (the steady loop)
@@ -142,11 +143,16 @@ class PlantNode(Node):
         if self.paused:
             if self._announced_pause != self.protocol.step:
                 self._announced_pause = self.protocol.step
+                self.get_logger().info(f"paused at step {self.protocol.step} "
+                                       "(loop.pause_at_step): holding its state back")
                 self._publish_diagnostics()
             return False
         self._publish_state(tap)
         self.protocol.mark_published()
-        self._waiting_since = time.monotonic()
+        self._waiting_since = time.monotonic()  # also the time of the last good step
+        if self._announced_pause == self.protocol.step:
+            self.get_logger().info(f"released step {self.protocol.step}: the loop goes on")
+            self._announced_pause = -1
         return True
 
     def _publish_state(self, tap: bool = True) -> None:
@@ -165,9 +171,18 @@ class PlantNode(Node):
     def _reject(self, reason: str, detail: str) -> None:
         self.protocol.counts[reason] += 1
         self.last_reason = f"{reason}: {detail}"
-        if self.protocol.counts[reason] == 1:
+        raised = self.rejections.reject(self.last_reason, self.protocol.counts["applied_commands"],
+                                        time.monotonic())
+        if self.protocol.counts[reason] == 1 or raised:
             self.get_logger().warning(f"rejected a command ({self.last_reason})")
             self._publish_diagnostics()
+
+    def _settle_warnings(self) -> bool:
+        """Clear the WARN of rejected commands after a second of good steps; whether it did."""
+        if self.rejections.settle(self.protocol.counts["applied_commands"], self._waiting_since):
+            self.get_logger().info(self.rejections.cleared)
+            return True
+        return False
 
     def _on_command(self, cdr: bytes) -> None:
         try:
@@ -243,6 +258,7 @@ class PlantNode(Node):
             self._reject("duplicate_stamp", f"stamp {stamp_ns} ns after step {self._held_step}")
         else:
             self._held_forces, self._held_step = forces, step
+            self._waiting_since = time.monotonic()  # free-running: the last good command
             self._tap(contract.COMMAND_TOPIC, cdr, stamp_ns)
 
     def _on_free_run_tick(self) -> None:
@@ -259,6 +275,8 @@ class PlantNode(Node):
 
     def _on_tick(self) -> None:
         now = time.monotonic()
+        if self.rejections.active and self._settle_warnings():
+            self._publish_diagnostics()
         if self.protocol.in_handshake:
             due = now - self._last_handshake >= self.config.loop.handshake_interval_s
             if due and not self.drives.state == FAULT:
@@ -285,7 +303,12 @@ class PlantNode(Node):
         self._publish_diagnostics()
 
     def _on_servo_on(self, request: SetBool.Request, response: SetBool.Response):
+        before = self.drives.state
         response.success, response.message = self.drives.servo_on(bool(request.data))
+        if self.drives.state != before:
+            self.get_logger().info(f"{self.drives.state} (servo_on {bool(request.data)})")
+        elif not response.success:
+            self.get_logger().warning(f"servo_on {bool(request.data)} {response.message}")
         self._publish_diagnostics()
         return response
 
@@ -296,11 +319,17 @@ class PlantNode(Node):
 
     def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
         response.success, response.message = self.drives.reset()
+        if response.message.startswith("cleared"):
+            self.get_logger().info(f"drives enabled again, reset_alarm {response.message}")
+        elif not response.success:
+            self.get_logger().warning(f"reset_alarm {response.message}")
         self._waiting_since = time.monotonic()  # the lockstep watchdog starts again
         self._publish_diagnostics()
         return response
 
     def _publish_diagnostics(self) -> None:
+        if self.rejections.active:
+            self._settle_warnings()
         drives = self.drives
         if drives.latched:
             level, text = "ERROR", drives.description
@@ -308,10 +337,10 @@ class PlantNode(Node):
             level, text = "OK", f"finished {self.protocol.step} steps"
         elif self.paused:
             level, text = "OK", f"paused at step {self.protocol.step} (loop.pause_at_step)"
-        elif self.last_reason:
-            level, text = "WARN", f"rejected commands; last: {self.last_reason}"
+        elif self.rejections.active:
+            level, text = "WARN", self.rejections.warning
         else:
-            level, text = "OK", drives.state
+            level, text = "OK", self.rejections.history(drives.state)
         values = {"step": self.protocol.step, "sim_time_ns": self.protocol.stamp_ns,
                   "drive_state": drives.state, "servo_enabled": drives.enabled,
                   "alarm": drives.cause or "none", "paused": self.paused,

@@ -4,8 +4,14 @@ A node declares a parameter set with ``declare(node, ParamsClass, prefix)``; nes
 fields become dotted names (``design_model.mass_kg``). Descriptors carry the field's description,
 unit and range, so rclpy itself rejects out-of-range values; the dataclass's own validation
 (cross-field checks) runs in ``ParameterSet.validate_change`` for changes at run time.
+
+Every node of the graph is a ``ParameterNode``: an integer is accepted wherever a double is
+declared (``-p pk1v:=2000``, ``pk1v: 2000`` in a parameter file, ``ros2 param set ... 2000``),
+as the same double; rclpy alone refuses it for its type. A value refused at declaration (at
+start-up) raises ValueError starting with the parameter's name, as a refused live set does.
 """
 import dataclasses
+import re
 import sys
 import typing
 from typing import Any
@@ -16,6 +22,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -42,6 +49,89 @@ def _descriptor(f: dataclasses.Field, type_: type, read_only: bool) -> Parameter
     return d
 
 
+_AS_DOUBLES = {Parameter.Type.INTEGER: Parameter.Type.DOUBLE,
+               Parameter.Type.INTEGER_ARRAY: Parameter.Type.DOUBLE_ARRAY}
+
+
+def as_declared_double(parameter: Parameter, declared: Parameter.Type) -> Parameter:
+    """``parameter`` as a double (or double array) if it is an integer one for a parameter
+    declared ``declared`` so; otherwise unchanged. Only integers a double holds exactly are
+    converted (beyond 2**53 the refusal for its type stands)."""
+    if _AS_DOUBLES.get(parameter.type_) != declared:
+        return parameter
+    value = parameter.value
+    converted = float(value) if declared == Parameter.Type.DOUBLE else [float(v) for v in value]
+    exact = (converted == value if declared == Parameter.Type.DOUBLE
+             else all(c == v for c, v in zip(converted, value, strict=True)))
+    return Parameter(parameter.name, declared, converted) if exact else parameter
+
+
+def _declared_type(entry: tuple) -> Parameter.Type | None:
+    """The type a ``declare_parameters`` entry declares, if it gives one."""
+    if len(entry) < 2 or entry[1] is None:
+        return None
+    if isinstance(entry[1], Parameter.Type):
+        return entry[1]
+    try:
+        return Parameter.Type.from_parameter_value(entry[1])
+    except TypeError:
+        return None
+
+
+class ParameterNode(Node):
+    """A node whose double parameters take integers too (see the module's docstring), and
+    whose declarations, refused, name the parameter first."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.add_pre_set_parameters_callback(self._integers_as_doubles)
+
+    def _integers_as_doubles(self, params: list[Parameter]) -> list[Parameter]:
+        """Live sets (``ros2 param set``, the parameter services): before rclpy's type check."""
+        return [as_declared_double(p, Parameter.Type(self.describe_parameter(p.name).type))
+                if self.has_parameter(p.name) else p for p in params]
+
+    def declare_parameters(self, namespace: str, parameters: list, ignore_override=False):
+        """rclpy's, with an integer override of a double parameter (a command line's, a
+        parameter file's) taken as that double, and a refusal as one line naming it."""
+        for entry in parameters:
+            name = f"{namespace}.{entry[0]}" if namespace else entry[0]
+            declared = _declared_type(entry)
+            override = self._parameter_overrides.get(name)  # rclpy 7.1 has no public accessor
+            if override is not None and declared is not None and not ignore_override:
+                self._parameter_overrides[name] = as_declared_double(override, declared)
+        try:
+            return super().declare_parameters(namespace, parameters, ignore_override)
+        except InvalidParameterTypeException as exc:
+            name, value, expected = _refused(str(exc))
+            raise ValueError(f"{name}: {value} is of the wrong type; expected {expected}"
+                             ) from None
+        except InvalidParameterValueException as exc:
+            text = str(exc)
+            name = text.rsplit(": ", 1)[-1]
+            reason = text.split("Reason: ", 1)[-1].rsplit(f": {name}", 1)[0]
+            raise ValueError(f"{name}: {reason}") from None
+
+
+def named(reason: str, names: list[str]) -> str:
+    """``reason`` led by the parameters it is about (``pk2v: PDF linear closed loop is
+    unstable ...``), unless it already starts with one of them."""
+    if not names or any(reason.startswith(n) or reason.startswith(n.rsplit(".", 1)[-1])
+                        for n in names):
+        return reason
+    return f"{', '.join(names)}: {reason}"
+
+
+def _refused(text: str) -> tuple[str, str, str]:
+    """(name, value and its type, expected type) of InvalidParameterTypeException's text."""
+    found = re.match(r"Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting "
+                     r"type '(?:Type\.)?(\w+)'", text, re.S)
+    if found is None:
+        return text.rsplit(": ", 1)[-1], "the value", "another type"
+    name, value, got, expected = found.groups()
+    return name, f"{value!r} ({got.lower()})", expected.lower()
+
+
 def _leaf_fields(cls: type, prefix: str):
     """(dotted name, field, python type, path of attribute names) for every leaf of ``cls``."""
     hints = typing.get_type_hints(cls)
@@ -65,10 +155,12 @@ class ParameterSet:
         self.prefix = prefix
         default = default if default is not None else cls()
         self._leaves = list(_leaf_fields(cls, prefix))
+        self._defaults: dict[str, Any] = {}
         for name, f, type_, path in self._leaves:
             value = default
             for attr in path:
                 value = getattr(value, attr)
+            self._defaults[name] = list(value) if isinstance(value, tuple) else value
             if isinstance(value, tuple):
                 if not value:  # declared by type alone it would stay unset: lost by a dump
                     raise ValueError(f"{name}: an empty array cannot be a ROS parameter's value")
@@ -76,6 +168,12 @@ class ParameterSet:
             node.declare_parameter(name, value, _descriptor(f, type_, read_only))
         self._node = node
         self.value = self._from(self._current())
+
+    def changed(self) -> list[str]:
+        """The parameters (dotted names) given values other than their defaults: at start-up,
+        those a refusal of the whole set is about."""
+        return [name for name, value in self._current().items()
+                if value != self._defaults[name]]
 
     def _current(self) -> dict[str, Any]:
         return {name: self._node.get_parameter(name).value for name, *_ in self._leaves}

@@ -16,7 +16,6 @@ from collections import Counter
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -30,13 +29,14 @@ from platform_sim.loop_entities import (
     PER_STEP_QOS,
     ServedOutsideExecutors,
 )
-from platform_sim.ros_parameters import ParameterSet
+from platform_sim.rejections import RejectionWarning
+from platform_sim.ros_parameters import ParameterNode, ParameterSet, named
 from servo_controller.laws.alarms import ServoAlarms
 from servo_controller.messages import trajectory_from_cdr
 from servo_controller.registry import CONTROLLERS, NODE_PARAMETERS, ControllerSpec
 
 
-class ControllerNode(Node):
+class ControllerNode(ParameterNode):
     """A built-in control law (servo_controller.registry) behind the graph's topic contract.
 
     The law has ``compute(measurement, reference) -> forces``, ``set_parameters(params)`` and
@@ -62,11 +62,17 @@ class ControllerNode(Node):
         self._stale_state_timeout_s = self.get_parameter("stale_state_timeout_s").value
         self.servo_alarms = ServoAlarms(self.get_parameter("following_error_limit_m").value)
         self.params = ParameterSet(self, spec.params_cls)
-        self.law = spec.build(self.params.value, self.get_parameter("period_s").value)
+        period_s = self.get_parameter("period_s").value
+        try:
+            self.law = spec.build(self.params.value, period_s)
+        except (ValueError, ArithmeticError) as exc:  # named as a refused live set names it
+            raise ValueError(named(str(exc), self.params.changed()
+                                   + (["period_s"] if period_s != 1e-3 else []))) from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.trajectory = None
         self.counts: Counter = Counter()
         self.last_reason = ""
+        self.rejections = RejectionWarning("inputs")  # the WARN of rejected input
         self.plant_drives = ""  # the plant's drive state, from its /diagnostics
         self._last_stamp_ns = -1
         self._last_command: bytes | None = None
@@ -106,10 +112,7 @@ class ControllerNode(Node):
             try:
                 self.law.set_parameters(value)  # ValueError, old parameters kept, if unfit
             except (ValueError, ArithmeticError) as exc:  # name the parameters, if it does not
-                reason = str(exc)
-                if not any(reason.startswith(name) for name in node):
-                    reason = f"{', '.join(node)}: {reason}"
-                return SetParametersResult(successful=False, reason=reason)
+                return SetParametersResult(successful=False, reason=named(str(exc), list(node)))
             for warning in getattr(self.law, "warnings", ())[warnings:]:
                 self.get_logger().warning(warning)
         if "following_error_limit_m" in node:
@@ -132,7 +135,9 @@ class ControllerNode(Node):
     def _reject(self, reason: str, detail: str) -> None:
         self.counts[reason] += 1
         self.last_reason = f"{reason}: {detail}"
-        if self.counts[reason] == 1:
+        raised = self.rejections.reject(self.last_reason, self.counts["commands"],
+                                        time.monotonic())
+        if self.counts[reason] == 1 or raised:
             self.get_logger().warning(f"rejected ({self.last_reason})")
             self._publish_diagnostics()
 
@@ -140,6 +145,7 @@ class ControllerNode(Node):
         self._last_state_wall = time.monotonic()
         if self._stale:
             self._stale = False
+            self.get_logger().info("states again: the stale state is cleared")
             self._publish_diagnostics()
         try:
             measurement = messages.decode_state(cdr)
@@ -177,16 +183,26 @@ class ControllerNode(Node):
             if status.hardware_id == contract.PLANT_HARDWARE_ID:
                 values = {kv.key: kv.value for kv in status.values}
                 on = values.get("drive_state") == "servo on" and values.get("paused") != "True"
-                self.plant_drives = "" if on else status.message
+                drives = "" if on else status.message
+                if drives != self.plant_drives:
+                    self.get_logger().info(f"the plant reports: {drives}" if drives else
+                                           "the plant's drives are on again")
+                self.plant_drives = drives
 
     def _on_reset_alarm(self, request: Trigger.Request, response: Trigger.Response):
         response.success, response.message = True, self.servo_alarms.reset()
+        if response.message.startswith("cleared"):
+            self.get_logger().info(f"servo alarm {response.message} (reset_alarm)")
         self._publish_diagnostics()
         return response
 
     def _check_stale(self) -> None:
         now = time.monotonic()
         blocked = now - self._last_stale_check > 0.5  # this node was busy: states may be queued
+        if (self.rejections.active and self._last_state_wall is not None
+                and self.rejections.settle(self.counts["commands"], self._last_state_wall)):
+            self.get_logger().info(self.rejections.cleared)
+            self._publish_diagnostics()
         self._last_stale_check = now
         timeout = self._stale_state_timeout_s
         # Armed once this node has answered a state: before, the loop is still starting (the
@@ -213,10 +229,10 @@ class ControllerNode(Node):
             level, text = "WARN", "waiting for the reference trajectory"
         elif self.plant_drives:
             level, text = "WARN", f"drives not on: the plant reports {self.plant_drives}"
-        elif self.last_reason:
-            level, text = "WARN", f"rejected input; last: {self.last_reason}"
+        elif self.rejections.active:
+            level, text = "WARN", self.rejections.warning
         else:
-            level, text = "OK", "running"
+            level, text = "OK", self.rejections.history("running")
         values = {"last_stamp_ns": self._last_stamp_ns, **dict(self.counts)}
         status = messages.status(f"{self.get_name()}: controller", self.get_name(), level,
                                  text, values)

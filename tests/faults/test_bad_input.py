@@ -138,6 +138,15 @@ def test_drive_states_servo_off_emergency_stop_and_reset(ros_graph):
     assert rejections(plant()) == {}  # neither the start, the stop nor the reset rejected any
     ros_graph.wait_for(lambda: latest_status(diagnostics, "pdf").get("_message") == "running",
                        30, "the controller's diagnostic to clear")
+    # Each latched condition logged when set and when cleared, in that order.
+    plant_log, controller_log = (p.log_path.read_text() for p in ros_graph.processes)
+    assert (plant_log.index("servo off (servo_on False)") < plant_log.index("servo on (servo_on")
+            < plant_log.index("drives disabled: emergency stop")
+            < plant_log.index("servo_on True refused: emergency stop is latched")
+            < plant_log.index("drives enabled again, reset_alarm cleared: emergency stop")
+            ), plant_log
+    stop = controller_log.index("the plant reports: emergency stop")
+    assert controller_log.index("the plant's drives are on again", stop) > stop, controller_log
 
 
 def test_free_running_plant_keeps_time_and_trips_its_watchdog(ros_graph):
@@ -154,3 +163,50 @@ def test_free_running_plant_keeps_time_and_trips_its_watchdog(ros_graph):
     commands.publish(messages.encode_command(now, np.array([1.0, 1.0])))  # one, then silence
     ros_graph.wait_for(lambda: "no fresh command" in latest_status(
         diagnostics, "platform_sim").get("_message", ""), 30, "the free-running watchdog")
+
+
+def test_a_rejection_warning_clears_after_a_second_of_good_input(ros_graph):
+    """A rejected command (the plant's) and a rejected state (the controller's) raise WARN,
+    logged; once a second of good steps has followed, each is back to OK, logged, its count
+    kept in the message and in the values; a new rejection raises it again."""
+    diagnostics = ros_graph.subscribe(contract.DIAGNOSTICS_TOPIC, DiagnosticArray)
+    states = ros_graph.subscribe(contract.STATE_TOPIC, JointState, raw=True)
+    bad_commands = ros_graph.publisher(contract.COMMAND_TOPIC, JointState)
+    bad_states = ros_graph.publisher(contract.STATE_TOPIC, JointState)
+    ros_graph.publish_trajectory(sample(TrajectorySpec(profile="hold", duration_s=1), 1e-3))
+    plant = ros_graph.start_plant(fidelity="analytical")
+    controller = ros_graph.start_controller("pdf")
+    ros_graph.wait_for(lambda: len(states) > 50 and bad_commands.get_subscription_count()
+                       and bad_states.get_subscription_count() >= 2, 30, "the loop to run")
+
+    def status(node: str) -> dict:
+        return latest_status(diagnostics, node)
+
+    def rejected_once(node: str, what: str) -> bool:
+        return status(node).get("_level") == 1 and f"rejected {what} (1); last: " in status(
+            node).get("_message", "")
+
+    bad_commands.publish(joint_state(0, contract.MOTOR_JOINTS, [float("nan"), 1.0]))
+    n = len(contract.STATE_JOINTS)
+    bad_states.publish(joint_state(0, ["a"] * n, [0.0] * n, [0.0] * n, [0.0] * n))
+    ros_graph.wait_for(lambda: rejected_once("platform_sim", "commands"), 30, "the plant's WARN")
+    ros_graph.wait_for(lambda: rejected_once("pdf", "inputs"), 30, "the controller's WARN")
+    warned_at_step = int(status("platform_sim")["step"])
+    ros_graph.wait_for(lambda: status("platform_sim").get("_level") == 0, 30, "the plant's OK")
+    ros_graph.wait_for(lambda: status("pdf").get("_level") == 0, 30, "the controller's OK")
+    plant_ok, controller_ok = status("platform_sim"), status("pdf")
+    assert plant_ok["_message"].startswith("servo on; rejected commands earlier: 1 (last: "
+                                           "malformed_command: ")
+    assert controller_ok["_message"].startswith("running; rejected inputs earlier: 1 (last: "
+                                                "malformed_state: ")
+    assert plant_ok["malformed_command"] == "1" and controller_ok["malformed_state"] == "1"
+    assert int(plant_ok["step"]) > warned_at_step  # cleared by good steps, not by the clock
+    for process, rejected in ((plant, "rejected a command (malformed_command"),
+                              (controller, "rejected (malformed_state")):
+        log = process.log_path.read_text()
+        assert log.index(rejected) < log.index("good again for 1 s"), log
+    bad_commands.publish(joint_state(0, contract.MOTOR_JOINTS, [1.0, float("inf")]))
+    ros_graph.wait_for(lambda: "rejected commands (2); last: " in status("platform_sim").get(
+        "_message", ""), 30, "the plant's WARN again")
+    ros_graph.wait_for(lambda: plant.log_path.read_text().count("rejected a command") == 2, 30,
+                       "the second WARN logged")

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import DescribeParameters, GetParameters
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from experiment_runner.testing import latest_status
@@ -152,3 +153,65 @@ def test_the_handshake_resends_the_first_state_at_its_interval(ros_graph):
 
     assert refused(ros_graph.set_parameters("/platform_sim", {
         "loop.handshake_interval_s": LOCKSTEP_TICK_S / 2}), "handshake_interval_s", "out of range")
+
+
+def test_an_integer_is_taken_wherever_a_double_is_declared(ros_graph):
+    """``-p pk1v:=2000``, ``pk1v: 2000`` in a parameter file, ``ros2 param set /pdf_controller
+    pk1v 2000`` (an INTEGER through the set service) and a Foxglove client's JSON number: each
+    the same double, in effect (read back as a double), where rclpy alone refuses the type."""
+    by_file = ros_graph.start_controller("pdf", pk1v=2000, pk2v=-150)  # YAML integers
+    values = ros_graph.parameters("/pdf_controller")
+    assert (values["pk1v"], values["pk2v"]) == (2000.0, -150.0)
+    assert type(values["pk1v"]) is float and type(values["pk2v"]) is float
+    ok = ros_graph.set_parameters("/pdf_controller", {"pk1v": 2500, "stale_state_timeout_s": 3})
+    assert all(r.successful for r in ok), [r.reason for r in ok]
+    assert get(ros_graph, "/pdf_controller", "pk1v") == 2500.0  # double_value: a double
+    assert get(ros_graph, "/pdf_controller", "stale_state_timeout_s") == 3.0
+    assert refused(ros_graph.set_parameters("/pdf_controller", {"pk2v": 500}),
+                   "pk2v: PDF linear closed loop is unstable")  # the integer, checked as 500.0
+    assert refused(ros_graph.set_parameters("/pdf_controller", {"pk1v": "2000"}), "type")
+    assert by_file.stop() == 0
+
+    plant = ros_graph.start("platform_sim", "platform_sim", "plant", arguments=[
+        "--ros-args", "-p", "fidelity:=analytical", "-p", "drive.force_limit_n:=120",
+        "-p", "disturbances.base_sine_frequencies_hz:=[40, 60]",
+        "-p", "disturbances.base_sine_amplitudes_m_s2:=[0, 0]"])
+    values = ros_graph.parameters("/platform_sim")
+    assert values["drive.force_limit_n"] == 120.0 and type(values["drive.force_limit_n"]) is float
+    assert values["disturbances.base_sine_frequencies_hz"] == [40.0, 60.0]
+    ok = ros_graph.set_parameters("/platform_sim", {"drive.force_limit_n": 10,
+                                                    "disturbances.base_sine_frequencies_hz":
+                                                        [30, 70]}, atomically=True)
+    assert all(r.successful for r in ok), [r.reason for r in ok]
+    assert get(ros_graph, "/platform_sim", "drive.force_limit_n") == 10.0
+    assert plant.stop() == 0
+
+    # Foxglove: the bridge sets a JSON number as the parameter's current type.
+    from experiment_runner.foxglove_bridge import _typed_parameter
+    assert _typed_parameter("pk1v", 1600.0, 2000).type_ == Parameter.Type.DOUBLE
+
+
+STARTUP_REFUSALS = {
+    "unstable design": ("pdf", {"pk2v": 500.0},
+                        "pdf_controller: invalid configuration: pk2v: PDF linear closed loop "
+                        "is unstable"),
+    "unstable design, integer": ("pdf", {"pk2v": 500}, "invalid configuration: pk2v: PDF "
+                                                       "linear closed loop is unstable"),
+    "smc design": ("smc", {"sliding_pole_travel": 5.0},
+                   "smc_controller: invalid configuration: sliding_pole_travel: SMC design "
+                   "fails its checks"),
+    "out of range": ("pdf", {"pk1v": -5.0}, "invalid configuration: pk1v: "),
+    "wrong type": ("pdf", {"pk1v": "abc"}, "invalid configuration: pk1v: 'abc' (string) is "
+                                           "of the wrong type; expected double"),
+    "node parameter": ("pdf", {"following_error_limit_m": "far"},
+                       "invalid configuration: following_error_limit_m: "),
+}
+
+
+@pytest.mark.parametrize("case", STARTUP_REFUSALS)
+def test_a_refusal_at_start_up_names_the_parameter_in_one_line(ros_graph, case):
+    controller, parameters, expected = STARTUP_REFUSALS[case]
+    process = ros_graph.start_controller(controller, **parameters)
+    assert process.popen.wait(60) == 2
+    lines = process.log_path.read_text().strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], lines

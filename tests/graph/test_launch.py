@@ -33,12 +33,16 @@ RECORDED = {contract.CLOCK_TOPIC: Clock, contract.STATE_TOPIC: JointState,
             contract.COMMAND_TOPIC: JointState, contract.TRAJECTORY_TOPIC: JointTrajectory}
 
 
-def launched_nodes(monkeypatch, **arguments: str) -> list[dict]:
-    """The Node actions of the launch file for ``arguments`` (declared defaults filled in)."""
+def launched_nodes(monkeypatch, descriptions: dict | None = None, **arguments: str
+                   ) -> list[dict]:
+    """The Node actions of the launch file for ``arguments`` (declared defaults filled in);
+    ``descriptions`` gets each argument's description (what ``--show-args`` prints)."""
     declared: dict[str, tuple[str, list | None]] = {}
+    descriptions = {} if descriptions is None else descriptions
 
-    def declare(name, default_value="", choices=None, **_):
+    def declare(name, default_value="", choices=None, description=None, **_):
         declared[name] = (default_value, choices)
+        descriptions[name] = description
 
     fakes = {"launch": SimpleNamespace(LaunchDescription=lambda entities: entities),
              "launch.actions": SimpleNamespace(DeclareLaunchArgument=declare,
@@ -137,3 +141,12 @@ def test_the_launch_file_performs_a_move_that_any_recorder_can_record(ros_graph,
     metrics = json.loads(analysed.stdout)
     assert metrics["state_samples"] == recorder.counts[contract.STATE_TOPIC]
     assert 0 < metrics["tracking"]["rms_m"] < 0.004  # against the recorded reference
+
+
+def test_every_launch_argument_has_a_description(monkeypatch):
+    """``ros2 launch experiment_runner graph.launch.py --show-args`` explains each one."""
+    descriptions: dict = {}
+    launched_nodes(monkeypatch, descriptions)
+    assert {"controller", "fidelity", "plant_params", "controller_params", "reference",
+            "reference_args"} <= set(descriptions)
+    assert not [name for name, text in descriptions.items() if not text or len(text) < 20]

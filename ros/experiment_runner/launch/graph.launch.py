@@ -9,6 +9,7 @@ Arguments: controller:=pdf|smc, fidelity:=high_fidelity|analytical, plant_params
 controller_params:=<file> (``ros__parameters`` YAML files, e.g. a ``ros2 param dump``),
 reference:=true|false (false: publish /experiment/trajectory yourself), reference_args:=
 '<options of ros2 run experiment_runner reference>' (e.g. '--profile step --amplitude 0.001').
+``--show-args`` describes each.
 
 A thin list of executables and their arguments, nothing more: tests/graph/test_launch.py starts
 exactly what this file lists (``launch`` is not installable there).
@@ -42,12 +43,27 @@ def _nodes(context):
 
 def generate_launch_description() -> LaunchDescription:
     return LaunchDescription([
-        DeclareLaunchArgument("controller", default_value="pdf", choices=["pdf", "smc"]),
+        DeclareLaunchArgument("controller", default_value="pdf", choices=["pdf", "smc"],
+                              description="the controller node: the FANUC-style PDF or the "
+                                          "sliding mode controller"),
         DeclareLaunchArgument("fidelity", default_value="high_fidelity",
-                              choices=["high_fidelity", "analytical"]),
-        DeclareLaunchArgument("plant_params", default_value=""),
-        DeclareLaunchArgument("controller_params", default_value=""),
-        DeclareLaunchArgument("reference", default_value="true", choices=["true", "false"]),
-        DeclareLaunchArgument("reference_args", default_value=""),
+                              choices=["high_fidelity", "analytical"],
+                              description="the plant model: the 6-DOF solid model or the "
+                                          "paper's analytical 4-state model"),
+        DeclareLaunchArgument("plant_params", default_value="",
+                              description="a ros__parameters YAML file for the plant "
+                                          "(platform_sim), e.g. a ros2 param dump; empty: "
+                                          "the defaults"),
+        DeclareLaunchArgument("controller_params", default_value="",
+                              description="a ros__parameters YAML file for the controller "
+                                          "(pdf_controller or smc_controller), e.g. a ros2 "
+                                          "param dump; empty: the defaults"),
+        DeclareLaunchArgument("reference", default_value="true", choices=["true", "false"],
+                              description="start the reference node; false: publish "
+                                          "/experiment/trajectory (transient local) yourself"),
+        DeclareLaunchArgument("reference_args", default_value="",
+                              description="options of ros2 run experiment_runner reference, "
+                                          "e.g. '--profile step --amplitude 0.001'; empty: "
+                                          "the runner's default move (two 30 mm cycles)"),
         OpaqueFunction(function=_nodes),
     ])
