@@ -8,12 +8,31 @@ servo-emulator packages; see the README, "Your own controller (or plant)".
     experiment-runner --controller external --set external_package=my_package \
         --set external_executable=pd_controller --output results/mine
 """
+import signal
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # Ctrl-C and ros2 launch's stop; its escalation
+stopping: list[int] = []  # the stop signal received
+
+
+def on_stop_signal(signum, frame):
+    """Only note it: the spin loop below sees it within 0.1 s and closes in order. Raising
+    KeyboardInterrupt here, as Python's default does, can land inside rclpy's own code (a
+    message conversion: RuntimeError 'Unable to convert call argument'), and rclpy's handler
+    shuts the context down under the spin (ExternalShutdownException, RCLError). Later
+    signals change nothing."""
+    stopping.append(signum)
+
+
+for stop_signal in STOP_SIGNALS:  # first of all: a stop while importing is clean too
+    signal.signal(stop_signal, on_stop_signal)
+
 import bisect
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -34,6 +53,7 @@ class PdController(Node):
     def on_reference(self, msg):
         times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
         self.reference = (times, msg.points, msg.joint_names.index("platform_y"))
+        print(f"pd_controller: reference of {len(times)} points", flush=True)
 
     def on_state(self, state):
         if self.reference is None:
@@ -52,17 +72,27 @@ class PdController(Node):
         return msg
 
 
-def main():
-    rclpy.init()
+def main() -> int:
+    if stopping:  # stopped while importing
+        print("pd_controller: stopped while starting", flush=True)
+        return 0
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # ours alone: see above
     node = PdController()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C, ros2 launch's stop
-        pass
-    finally:
+        while not stopping:
+            executor.spin_once(timeout_sec=0.1)
+    finally:  # in this order: executor, node, context
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    print("pd_controller: stopped", flush=True)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    code = main()
+    for stop_signal in STOP_SIGNALS:  # ignored from here: Python, exiting, would put their
+        signal.signal(stop_signal, signal.SIG_IGN)  # default action back (exit -2, -15)
+    raise SystemExit(code)

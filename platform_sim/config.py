@@ -47,12 +47,18 @@ class LoopConfig:
         "lockstep only: hold the state of this step back until the parameter changes (a "
         "breakpoint: services called meanwhile act from this step's command on); 0 = none",
         "", 0, 2**40))
+    observers: int = field(default=0, metadata=spec(
+        "lockstep only: hold step 0 back until this many readers of /platform/state beyond "
+        "the controller have matched (a test's probe, a recorder, a Foxglove bridge: each "
+        "then sees the run from step 0); a set to 0 releases the hold; 0 = none", "", 0, 1000))
     max_steps: int = field(default=0, metadata=spec(
         "steps to run, then stop stepping and report 'finished'; 0 = unbounded", "", 0,
         2**40, read_only=True))
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        if self.observers and not self.lockstep:
+            raise ValueError("observers: lockstep only (a free-running plant does not wait)")
 
 
 @dataclass(frozen=True)

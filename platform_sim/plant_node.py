@@ -67,6 +67,7 @@ class PlantNode(ParameterNode):
         self._waiting_since = time.monotonic()
         self._loop_started = self.loop_wall_s = 0.0  # wall time of steps 1..last (the steady loop)
         self._announced_pause = -1  # the step whose pause /diagnostics has reported
+        self._observers_matched = False  # loop.observers: the hold of step 0 is over
         self._unanswered_resends = 0  # copies of step 0 re-sent by the handshake
 
         self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, PER_STEP_QOS,
@@ -108,6 +109,9 @@ class PlantNode(ParameterNode):
         if not result.successful or value is None:
             return result
         old = self.config
+        if value.loop.observers > old.loop.observers and self._observers_matched:
+            return SetParametersResult(successful=False, reason=(
+                "loop.observers: step 0 has gone out already; the hold is for step 0 only"))
         try:
             if (value.platform, value.drive, value.disturbances) != (
                     old.platform, old.drive, old.disturbances):
@@ -130,10 +134,35 @@ class PlantNode(ParameterNode):
 
     @property
     def paused(self) -> bool:
-        """Holding the current step's state back (``loop.pause_at_step``)."""
+        """Holding the current step's state back (``loop.pause_at_step``, or step 0 for
+        ``loop.observers``)."""
         loop = self.config.loop
-        return (loop.lockstep and 0 < loop.pause_at_step == self.protocol.step
-                and self.protocol.may_publish())
+        return (loop.lockstep and self.protocol.may_publish()
+                and (0 < loop.pause_at_step == self.protocol.step
+                     or self._awaiting_observers()))
+
+    def _awaiting_observers(self) -> bool:
+        """Whether step 0 is held for ``loop.observers`` readers beyond the controller (it is
+        released once they have matched, or the parameter is set to 0, and never held again)."""
+        if self._observers_matched or self.protocol.step:
+            return False
+        wanted = self.config.loop.observers
+        readers = self.state_pub.get_subscription_count() if wanted else 0
+        if wanted and readers < wanted + 1:
+            return True
+        self._observers_matched = True
+        if wanted:
+            self.get_logger().info(f"{readers} readers of {contract.STATE_TOPIC} matched "
+                                   f"(loop.observers {wanted} and the controller): step 0 "
+                                   "goes out")
+        return False
+
+    def _pause_text(self) -> str:
+        if self.protocol.step == 0 and not self._observers_matched:
+            return (f"holding step 0 for observers: {self.state_pub.get_subscription_count()} "
+                    f"of {self.config.loop.observers + 1} readers of {contract.STATE_TOPIC} "
+                    "matched (loop.observers and the controller)")
+        return f"paused at step {self.protocol.step} (loop.pause_at_step)"
 
     def _publish_if_allowed(self, tap: bool = True) -> bool:
         """Publish the step's state unless it is held back; whether it was published (and,
@@ -143,8 +172,7 @@ class PlantNode(ParameterNode):
         if self.paused:
             if self._announced_pause != self.protocol.step:
                 self._announced_pause = self.protocol.step
-                self.get_logger().info(f"paused at step {self.protocol.step} "
-                                       "(loop.pause_at_step): holding its state back")
+                self.get_logger().info(f"{self._pause_text()}: holding its state back")
                 self._publish_diagnostics()
             return False
         self._publish_state(tap)
@@ -278,6 +306,9 @@ class PlantNode(ParameterNode):
         if self.rejections.active and self._settle_warnings():
             self._publish_diagnostics()
         if self.protocol.in_handshake:
+            if self.protocol.may_publish():  # step 0 held for observers: matched yet?
+                self._publish_if_allowed()
+                return
             due = now - self._last_handshake >= self.config.loop.handshake_interval_s
             if due and not self.drives.state == FAULT:
                 self._last_handshake = now
@@ -336,7 +367,7 @@ class PlantNode(ParameterNode):
         elif self.protocol.finished:
             level, text = "OK", f"finished {self.protocol.step} steps"
         elif self.paused:
-            level, text = "OK", f"paused at step {self.protocol.step} (loop.pause_at_step)"
+            level, text = "OK", self._pause_text()
         elif self.rejections.active:
             level, text = "WARN", self.rejections.warning
         else:

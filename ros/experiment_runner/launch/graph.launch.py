@@ -8,8 +8,10 @@ any recorder (``ros2 bag record -s mcap /clock /platform/state /servo/command
 Arguments: controller:=pdf|smc, fidelity:=high_fidelity|analytical, plant_params:=<file>,
 controller_params:=<file> (``ros__parameters`` YAML files, e.g. a ``ros2 param dump``),
 reference:=true|false (false: publish /experiment/trajectory yourself), reference_args:=
-'<options of ros2 run experiment_runner reference>' (e.g. '--profile step --amplitude 0.001').
-``--show-args`` describes each.
+'<options of ros2 run experiment_runner reference>' (e.g. '--profile step --amplitude 0.001'),
+observers:=N (the plant's ``loop.observers``: step 0 waits for N readers of /platform/state
+beyond the controller; a launch_testing probe sees the whole move). ``--show-args`` describes
+each.
 
 A thin list of executables and their arguments, nothing more: tests/graph/test_launch.py starts
 exactly what this file lists (``launch`` is not installable there).
@@ -25,8 +27,10 @@ def _nodes(context):
     def arg(name: str) -> str:
         return context.launch_configurations[name]
 
-    plant_params = [{"fidelity": arg("fidelity")}] + ([arg("plant_params")]
-                                                      if arg("plant_params") else [])
+    if not arg("observers").isdigit():
+        raise ValueError(f"observers:={arg('observers')}: a number of readers (0, 1, 2, ...)")
+    plant_params = [{"fidelity": arg("fidelity"), "loop.observers": int(arg("observers"))}] + (
+        [arg("plant_params")] if arg("plant_params") else [])
     controller_params = [arg("controller_params")] if arg("controller_params") else []
     nodes = [
         Node(package="platform_sim", executable="plant", name="platform_sim",
@@ -65,5 +69,10 @@ def generate_launch_description() -> LaunchDescription:
                               description="options of ros2 run experiment_runner reference, "
                                           "e.g. '--profile step --amplitude 0.001'; empty: "
                                           "the runner's default move (two 30 mm cycles)"),
+        DeclareLaunchArgument("observers", default_value="0",
+                              description="hold the plant at step 0 until this many readers "
+                                          "of /platform/state beyond the controller have "
+                                          "matched (a test's probe, a recorder), so that they "
+                                          "see the whole move; 0: start at once"),
         OpaqueFunction(function=_nodes),
     ])
