@@ -8,7 +8,9 @@ and in a user's; (d) the recorder alone (the plant's tap into the ledger and the
 (e) the analysis of a recorded 60 s bag, in its own process; the peak memory of every process,
 for a 60 s experiment; (f) run-sweep's points per second on 1 and 2 local workers and their
 ratio (benchmarks/sweep_throughput.py); and (g) what a connected Foxglove client costs
-(benchmarks.foxglove). The machine's load drifts (other jobs, CPU frequency), so (a) and (b) are
+(benchmarks.foxglove); (h) the start-up: from ``experiment-runner`` to step 0 and each node
+started alone to its first answer, as ratios to a bare rclpy node's start (benchmarks.startup).
+The machine's load drifts (other jobs, CPU frequency), so (a) and (b) are
 measured in interleaved rounds: each round's ratios compare neighbours in time, and the median
 over rounds is reported. Printed, and written to results/bench.json.
 """
@@ -173,6 +175,15 @@ def in_process_costs(e: Experiment) -> dict:
                            **{f"plant_alone_{f}": us / matvec for f, us in plant.items()}}}
 
 
+def startup(rounds: int) -> dict:
+    """(h), in a process of its own: its DDS settings must be the graph's from its first
+    participant on (benchmarks/startup.py)."""
+    print("(h) start-up ...", flush=True)
+    done = subprocess.run([sys.executable, "-m", "benchmarks.startup", str(rounds)],
+                          stdout=subprocess.PIPE, text=True, timeout=1800, check=True)
+    return json.loads(done.stdout)
+
+
 def _median(values: list[float]) -> float:
     return float(np.median(values))
 
@@ -188,8 +199,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="simulated seconds of the recorded run for memory and analysis")
     p.add_argument("--in-process-only", action="store_true",
                    help="only (c): the in-process step and the plant alone, in matvecs")
+    p.add_argument("--startup-only", action="store_true",
+                   help="only (h): the start-up, as ratios to a bare rclpy node's")
     args = p.parse_args(argv)
     e = experiment(args.seconds)
+    if args.startup_only:
+        print(json.dumps(startup(args.rounds), indent=2))
+        return 0
     if args.in_process_only:
         out = in_process_costs(e)
         print(json.dumps(out, indent=2))
@@ -232,6 +248,7 @@ def main(argv: list[str] | None = None) -> int:
         print("(f) sweep throughput on 1 and 2 workers ...", flush=True)
         out["f_sweep"] = sweep_throughput.measure()
         out["g_foxglove"] = foxglove.bench(e, work, args.rounds)
+        out["h_startup"] = startup(args.rounds)
     step_s = e.period_s
     out["real_time_factors"] = {
         "graph": step_s / (out["b_graph_us"] * 1e-6),

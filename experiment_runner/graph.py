@@ -11,12 +11,13 @@ and a one-line reason.
 """
 import dataclasses
 import os
+import re
 import sys
 import tempfile
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
@@ -30,7 +31,6 @@ from rclpy.task import Future
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from experiment_runner import foxglove_bridge
 from experiment_runner.bag.reader import CONFIGURATION_TOPIC
 from experiment_runner.bag.writer import BagWriter
 from experiment_runner.experiment import Experiment, configuration_json
@@ -40,12 +40,14 @@ from experiment_runner.processes import (
     NodeProcess,
     graph_environment,
     memory_mb,
+    process_age_s,
     start_node,
     stop_all,
     write_parameters_file,
 )
 from experiment_runner.recorder import Recorder
 from platform_sim import contract
+from platform_sim.dds import use_discovery_profile
 from platform_sim.loop_entities import ServedOutsideExecutors
 from platform_sim.node_main import close_nodes, spin_per_step
 from platform_sim.plant_node import REJECTIONS, PlantNode, StepTap
@@ -78,6 +80,9 @@ class RunResult:
     loop_s: float  # the plant's own wall time of steps 1..last: the steady loop
     log_dir: Path
     peak_rss_mb: dict  # process name -> peak resident memory (VmHWM), runner included
+    # The start-up, in s: process_s from this process's start to step 0 answered, and its parts
+    # (StartUp.PARTS); {} if the run never answered step 0.
+    startup_s: dict = field(default_factory=dict)
 
     @property
     def step_cost_s(self) -> float:
@@ -104,6 +109,41 @@ class _Progress:
               f"{'done' if final else f'{left:.0f} s left'}", file=sys.stderr, flush=True)
 
 
+class StartUp:
+    """Where the time to step 0 goes, from this process's start: its interpreter and imports,
+    its own nodes (the lease, the bag, the recorder, the controller's process started, the
+    plant), the controller's start and discovery (until a reader of the states has matched),
+    then the handshake (until step 0 is answered)."""
+
+    PARTS = ("imports", "nodes", "controller", "handshake")
+    LINE = re.compile(r"step 0 answered ([\d.]+) s after start: imports ([\d.]+) s, nodes "
+                      r"([\d.]+) s, controller start and discovery ([\d.]+) s, handshake "
+                      r"([\d.]+) s")
+
+    first = [True]  # the process's first run counts its start; later ones start at 0
+
+    def __init__(self) -> None:
+        now = time.monotonic()
+        self.marks = {"start": now - process_age_s() if self.first[0] else now, "imports": now}
+        self.first[0] = False
+
+    def mark(self, part: str, at: float | None = None) -> None:
+        self.marks[part] = time.monotonic() if at is None else at
+
+    def seconds(self) -> dict[str, float]:
+        times = [self.marks[k] for k in ("start", *self.PARTS)]
+        parts = {p: round(b - a, 3) for p, a, b in zip(self.PARTS, times[:-1], times[1:],
+                                                        strict=True)}
+        return {"process_s": round(times[-1] - times[0], 3), **parts}
+
+    def line(self) -> str:
+        """What the runner prints (``LINE`` reads it back: benchmarks/startup.py)."""
+        s = self.seconds()
+        return (f"step 0 answered {s['process_s']:.2f} s after start: imports "
+                f"{s['imports']:.2f} s, nodes {s['nodes']:.2f} s, controller start and "
+                f"discovery {s['controller']:.2f} s, handshake {s['handshake']:.2f} s")
+
+
 def _diagnostic_errors(cdr: bytes) -> list[str]:
     msg = deserialize_message(cdr, DiagnosticArray)
     return [f"{s.name}: {s.message}" for s in msg.status
@@ -120,6 +160,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
     steps = experiment.steps
     loop = dataclasses.replace(experiment.plant.loop, max_steps=steps)
     experiment = experiment.with_changes(plant=dataclasses.replace(experiment.plant, loop=loop))
+    startup = StartUp()
     if bag_dir.exists():
         raise GraphError(f"{bag_dir}: exists already; refusing to overwrite a bag")
     log_dir = log_dir or bag_dir.parent / f"{bag_dir.name}.logs"
@@ -130,6 +171,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         env = graph_environment(lease.domain_id, discovery_range=options.discovery_range)
         # This process's own nodes (the hosted plant, the recorder's) discover as the graph's.
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
+        use_discovery_profile()  # (for its first participant, if this is it)
         if options.show_progress:
             print(f"[{experiment.name}] ROS domain {lease.domain_id}; to watch: "
                   f"ROS_DOMAIN_ID={lease.domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE="
@@ -143,7 +185,7 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         writer = BagWriter(bag_dir, compression=options.compression,
                            custom_data={"configuration": configuration})
         try:
-            bridge = foxglove_bridge.in_process(options.foxglove_port, context)
+            bridge = _bridge(options.foxglove_port, context)
             node = rclpy.create_node("experiment_runner", context=context,
                                      start_parameter_services=False)
             executor = SingleThreadedExecutor(context=context)
@@ -177,12 +219,19 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             plant = _hosted_plant(context, tap, write_parameters_file(
                 params_dir / "plant.yaml", experiment.plant_parameters()))
             executor.add_node(plant)
+            startup.mark("nodes")
 
             started = time.monotonic()
             last_change = [started, 0]
 
             def watch() -> None:
                 done = recorder.complete_steps
+                if plant.protocol.step and "handshake" not in startup.marks:
+                    startup.mark("controller", plant.first_reader_s or plant._loop_started)
+                    startup.mark("handshake", plant._loop_started)
+                    if options.show_progress:
+                        print(f"[{experiment.name}] {startup.line()}", file=sys.stderr,
+                              flush=True)
                 progress.show(done)
                 if options.on_progress is not None:
                     options.on_progress(done)
@@ -255,7 +304,24 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
     if reason:
         raise GraphError(f"{experiment.name}: {reason} (bag closed with {done} steps: "
                          f"{bag_dir})")
-    return RunResult(bag_dir, done, finished - started, loop_wall_s, log_dir, peak_rss_mb)
+    return RunResult(bag_dir, done, finished - started, loop_wall_s, log_dir, peak_rss_mb,
+                     startup.seconds() if "handshake" in startup.marks else {})
+
+
+def _bridge(port: int | None, context: rclpy.Context):
+    """The live Foxglove bridge, imported only when asked for (the SDK, the player's code)."""
+    if port is None:
+        return _NoBridge()
+    from experiment_runner import foxglove_bridge
+    return foxglove_bridge.in_process(port, context)
+
+
+class _NoBridge:
+    def tee(self, tap: StepTap) -> StepTap:
+        return tap
+
+    def close(self) -> None:
+        pass
 
 
 def _rejected_commands(plant: PlantNode) -> dict[str, int]:

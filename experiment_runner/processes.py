@@ -18,6 +18,8 @@ from pathlib import Path
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
+from platform_sim.dds import use_discovery_profile
+
 DOMAIN_RANGE = range(1, 101)  # 0 is the default domain of everyone else on the machine
 # A fixed place, not $TMPDIR: every process on the machine must see the same leases.
 _LOCK_DIR = Path("/tmp/servo_emulator_domains")
@@ -70,14 +72,15 @@ DISCOVERY_RANGES = ("LOCALHOST", "SUBNET")  # ROS_AUTOMATIC_DISCOVERY_RANGE's we
 def graph_environment(domain_id: int, base: dict[str, str] | None = None,
                       discovery_range: str = "LOCALHOST") -> dict[str, str]:
     """The environment of every process of one graph: its domain, its discovery range
-    (localhost-only unless a graph across hosts asks for SUBNET), and this install's prefix on
-    AMENT_PREFIX_PATH."""
+    (localhost-only unless a graph across hosts asks for SUBNET), our Fast DDS discovery profile
+    unless it names its own, and this install's prefix on AMENT_PREFIX_PATH."""
     if discovery_range not in DISCOVERY_RANGES:
         raise GraphError(f"discovery range {discovery_range!r}: one of {DISCOVERY_RANGES}")
     env = with_own_prefix(dict(os.environ if base is None else base))
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    use_discovery_profile(env)  # discovery in milliseconds, not seconds (platform_sim/dds.py)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -113,6 +116,13 @@ def resolve_executable(package: str, executable: str) -> Path:
     if not (path.is_file() and os.access(path, os.X_OK)):
         raise GraphError(f"no executable '{executable}' in package '{package}' ({path})")
     return path
+
+
+def process_age_s() -> float:
+    """Seconds since this process was started (its fork: the interpreter's start, and the
+    re-exec of the ROS wheels, included); to 10 ms (the kernel's clock ticks)."""
+    start_ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+    return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
 
 
 def memory_mb(field: str, pid: int | str = "self") -> float | None:

@@ -54,6 +54,7 @@ from experiment_runner.processes import (
     write_parameters_file,
 )
 from platform_sim import contract, messages
+from platform_sim.dds import use_discovery_profile
 from platform_sim.node_main import BackgroundSpin, close_nodes
 from servo_controller.reference import SampledTrajectory
 from servo_controller.registry import CONTROLLERS
@@ -72,6 +73,7 @@ class GraphHarness:
         self.lease = DomainLease()
         self.env = graph_environment(self.lease.domain_id)
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        use_discovery_profile()  # the probe's participant too (platform_sim/dds.py)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.lease.domain_id)
         self.probe = rclpy.create_node("test_probe", context=self.context)

@@ -11,6 +11,7 @@ re-exec it to set the library path), before any code of ours can run.
 import importlib
 from collections.abc import Callable
 
+from platform_sim.dds import use_discovery_profile
 from platform_sim.stopping import stop_on_signals
 
 
@@ -19,6 +20,7 @@ def _executable(target: str) -> Callable[[], int]:
 
     def main() -> int:
         stop_on_signals()
+        use_discovery_profile()  # before rclpy creates a participant (platform_sim/dds.py)
         try:
             run = getattr(importlib.import_module(module_name), function_name)
         except KeyboardInterrupt:  # stopped while starting: nothing was open yet

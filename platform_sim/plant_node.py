@@ -69,6 +69,8 @@ class PlantNode(ParameterNode):
         self._announced_pause = -1  # the step whose pause /diagnostics has reported
         self._observers_matched = False  # loop.observers: the hold of step 0 is over
         self._unanswered_resends = 0  # copies of step 0 re-sent by the handshake
+        self._handshake_readers = 0  # readers of the states when step 0 was last sent
+        self.first_reader_s = 0.0  # time.monotonic() when a reader of the states first matched
 
         self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC, PER_STEP_QOS,
                                                event_callbacks=NO_PUBLISHER_EVENTS)
@@ -309,9 +311,15 @@ class PlantNode(ParameterNode):
             if self.protocol.may_publish():  # step 0 held for observers: matched yet?
                 self._publish_if_allowed()
                 return
-            due = now - self._last_handshake >= self.config.loop.handshake_interval_s
+            # At its interval, and at once when a reader has matched since (the controller:
+            # then it need not wait out the interval).
+            readers = self.state_pub.get_subscription_count()
+            due = (now - self._last_handshake >= self.config.loop.handshake_interval_s
+                   or readers > self._handshake_readers)
+            if readers and not self.first_reader_s:
+                self.first_reader_s = now
             if due and not self.drives.state == FAULT:
-                self._last_handshake = now
+                self._last_handshake, self._handshake_readers = now, readers
                 clock_msg, state_msg = self._step0_msgs
                 self.clock_pub.publish(clock_msg)
                 self.state_pub.publish(state_msg)

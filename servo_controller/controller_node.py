@@ -77,6 +77,7 @@ class ControllerNode(ParameterNode):
         self._last_stamp_ns = -1
         self._last_command: bytes | None = None
         self._last_state_wall = None
+        self._state_before_trajectory: bytes | None = None  # answered when the reference comes
         self._stale = False
         self._last_stale_check = time.monotonic()
 
@@ -131,6 +132,9 @@ class ControllerNode(ParameterNode):
         self.get_logger().info(
             f"reference: {len(self.trajectory.time_ns)} points, "
             f"{self.trajectory.duration_ns / 1e9:g} s")
+        if self._state_before_trajectory is not None:  # answered now, not at its next re-send
+            cdr, self._state_before_trajectory = self._state_before_trajectory, None
+            self._on_state(cdr)
 
     def _reject(self, reason: str, detail: str) -> None:
         self.counts[reason] += 1
@@ -162,6 +166,7 @@ class ControllerNode(ParameterNode):
             return
         if self.trajectory is None:
             self.counts["states_before_trajectory"] += 1
+            self._state_before_trajectory = cdr
             return
         reference = self.trajectory.sample(stamp_ns)
         latched = self.servo_alarms.alarm
