@@ -138,10 +138,10 @@ class PlantNode(ParameterNode):
     def paused(self) -> bool:
         """Holding the current step's state back (``loop.pause_at_step``, or step 0 for
         ``loop.observers``)."""
-        loop = self.config.loop
-        return (loop.lockstep and self.protocol.may_publish()
-                and (0 < loop.pause_at_step == self.protocol.step
-                     or self._awaiting_observers()))
+        loop, step = self.config.loop, self.protocol.step
+        held = (0 < loop.pause_at_step == step  # (per step: no call unless at step 0)
+                or (not step and not self._observers_matched and self._awaiting_observers()))
+        return held and loop.lockstep and self.protocol.may_publish()
 
     def _awaiting_observers(self) -> bool:
         """Whether step 0 is held for ``loop.observers`` readers beyond the controller (it is
