@@ -6,7 +6,7 @@ import math
 
 import cython
 import numpy as np
-from cython.cimports.libc.math import fabs, floor, fmod, isfinite
+from cython.cimports.libc.math import copysign, fabs, floor, fmod, isfinite
 
 from platform_sim.contract import SCALE_1, SCALE_2, STATE_JOINTS, PlatformMeasurement, Y
 from platform_sim.model.analytical import AnalyticalPlatform
@@ -48,13 +48,14 @@ disturbance: the integrator's ``CommonPeriod``), all or nothing. They are typed 
 
 
 def round_half_even(x):
-    """``x`` rounded to an integer, halves to even (C's nearbyint in the default rounding mode,
-    Python's round), written out so that the compiled and the interpreted module agree."""
+    """``x`` rounded to an integer, halves to even, a zero with the sign of ``x`` (C's
+    nearbyint in the default rounding mode), written out so that the compiled and the
+    interpreted module agree."""
     whole = floor(x)
     rest = x - whole
     if rest > 0.5 or (rest == 0.5 and fmod(whole, 2.0) != 0.0):
         whole += 1.0
-    return whole
+    return copysign(whole, x) if whole == 0.0 else whole
 
 
 class Measure:

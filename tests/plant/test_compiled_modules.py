@@ -18,7 +18,7 @@ import pytest
 
 from experiment_runner.experiment import Experiment
 from experiment_runner.inprocess import run_in_process
-from platform_sim.machine import Measure
+from platform_sim.machine import Measure, round_half_even
 from platform_sim.model.integrator import CommonPeriod, apply_map
 from servo_controller.laws.pdf import PdfParameters, PdfServo
 
@@ -49,6 +49,17 @@ def test_a_map_is_applied_row_by_row_in_column_order():
     in_order = [float(sum((a * b for a, b in zip(row.tolist(), w.tolist(), strict=True)), 0.0))
                 for row in matrix]
     assert out.tolist() == in_order
+
+
+def test_the_scales_round_as_c_does_signed_zeros_and_halves_included():
+    """``round_half_even`` is nearbyint in the default rounding mode (numpy's rint), to the
+    bit: a measurement of -0.3 quanta is -0.0, as it was when the rounding was C's."""
+    rng = np.random.default_rng(3)
+    values = np.concatenate([rng.normal(size=20000) * 10.0 ** rng.integers(-3, 9, 20000),
+                             np.arange(-6.0, 6.5, 0.5), [-0.0, 0.0, -0.3, 0.3, 2.0**53 + 1.0,
+                                                         -1e300, 1e300, np.inf, -np.inf]])
+    rounded = np.array([round_half_even(x) for x in values.tolist()])
+    assert rounded.tobytes() == np.rint(values).tobytes()
 
 
 def test_wrong_arrays_are_refused():
