@@ -9,9 +9,10 @@ paces the bag right. The ledger checks every step arrives on every data topic ex
 repeats (after an alarm reset the plant re-sends the current step) are dropped, a gap is an
 error. The runner's own latched messages are recorded as it publishes them, /diagnostics (low
 rate, from every node) and the parameter changes on /parameter_events (a gain tuned during the
-run) through raw subscriptions. The recorder's own entities have no QoS-event handlers: each
-would be a waitable the executor walks on every step of the plant it shares the process with
-(see platform_sim.loop_entities).
+run) through raw subscriptions, at their stamp or, if a later chunk is closed already, at
+the bag's log-time floor (BagWriter keeps log time non-decreasing in file order). The
+recorder's own entities have no QoS-event handlers: each would be a waitable the executor
+walks on every step of the plant it shares the process with (see platform_sim.loop_entities).
 """
 import struct
 from collections.abc import Callable
@@ -140,11 +141,17 @@ class Recorder:
     def _on_parameter_event(self, cdr: bytes) -> None:
         """Changes only: every node announces its declarations at start-up too."""
         if deserialize_message(cdr, ParameterEvent).changed_parameters:
-            self.writer.write(self._parameters_channel, cdr,
-                              self.ledger.complete_steps * self.ledger.period_ns)
+            self.writer.write(self._parameters_channel, cdr, self._event_time(
+                self.ledger.complete_steps * self.ledger.period_ns))
+
+    def _event_time(self, stamp_ns: int) -> int:
+        """An event's log time: its stamp, or, if it comes after a chunk later than that
+        was closed, the bag's floor (log time never decreases in file order; a reader takes
+        a /diagnostics message's time from its header)."""
+        return max(stamp_ns, self.writer.log_time_floor_ns)
 
     def _event_callback(self, channel: int):
         def callback(cdr: bytes) -> None:
-            self.writer.write(channel, cdr, leading_stamp_ns(cdr))
+            self.writer.write(channel, cdr, self._event_time(leading_stamp_ns(cdr)))
             self._on_event(cdr)
         return callback

@@ -155,7 +155,8 @@ def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None,
     temporary = path.with_name(path.name + ".repairing")
     temporary.unlink(missing_ok=True)
     output = McapFile(temporary, compression=_chunk_compression(path),
-                      flush_every_messages=REWRITE_CHUNK_MESSAGES, flush_every_s=3600.0)
+                      flush_every_messages=REWRITE_CHUNK_MESSAGES, flush_every_s=3600.0,
+                      refuse_late=False)  # a foreign file's order is copied as it is
     records = file_records(path)
     schemas: dict[int, Schema] = {}
     new_channel_ids: dict[int, int] = {}  # in the torn file -> in the rewritten one
@@ -177,7 +178,8 @@ def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None,
             elif isinstance(record, Message):
                 output.write(new_channel_ids[record.channel_id], record.data, record.log_time,
                              record.publish_time, record.sequence)
-                last_sequences[record.channel_id] = record.sequence
+                last_sequences[record.channel_id] = max(  # a chunk is sorted by log time
+                    record.sequence, last_sequences.get(record.channel_id, -1))
             elif isinstance(record, Metadata) and record.name == ROSBAG2_METADATA_RECORD:
                 # Its counts are stale (rewritten below); the custom_data is what is kept.
                 serialized = record.metadata.get("serialized_metadata")

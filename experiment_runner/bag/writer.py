@@ -15,6 +15,15 @@ the last one; `repair_bag` recovers everything before that. The time bound is ch
 messages arrive (there is no timer): call flush() before the loop idles. Without fsync,
 flushed chunks survive a killed process but not a power loss. A metadata.yaml listing the
 files and topics exists from the start; close() rewrites it with the real counts.
+
+Log-time order: in every file written here, log time never decreases in file order, on any
+topic or across topics (readers that go in file order, `ros2 bag play` among them, and the
+strict ones, need it). The open chunk's messages are held until the chunk is closed and
+handed to the MCAP library sorted by log time (stable: equal times keep their order): a
+message that arrives late is *reordered* within the open chunk (counted in `reordered`). One
+older than a chunk already closed cannot be: it is *refused* with LogTimeOrderError, before
+anything changes; a recorder whose sources lag (diagnostics, parameter events) stamps those
+at `max(stamp, log_time_floor_ns)` instead.
 """
 import os
 from collections.abc import Mapping, Sequence
@@ -51,6 +60,11 @@ DEFAULT_FLUSH_EVERY_S = 0.25
 
 # RMW_DURATION_INFINITE as publishers report it in the offered QoS rosbag2 records.
 INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
+
+
+class LogTimeOrderError(ValueError):
+    """A message older than the bag's last closed chunk: writing it would make log time run
+    backwards in file order."""
 
 
 def _qos(history: str, depth: int, reliability: str, durability: str) -> dict:
@@ -192,6 +206,10 @@ def write_metadata_yaml(folder: Path, metadata: Mapping, *, fsync: bool = False)
     os.replace(temporary, folder / METADATA_FILE)
 
 
+def _log_time(message: tuple) -> int:
+    return message[2]
+
+
 class McapFile:
     """One MCAP file of a bag, written in chunks so that a killed writer loses a bounded tail."""
 
@@ -204,7 +222,12 @@ class McapFile:
         flush_every_messages: int = DEFAULT_FLUSH_EVERY_MESSAGES,
         flush_every_s: float = DEFAULT_FLUSH_EVERY_S,
         fsync: bool = False,
+        log_time_floor_ns: int = 0,
+        refuse_late: bool = True,
     ):
+        """`log_time_floor_ns`: the latest log time already in the bag (a split file starts
+        there). `refuse_late=False` writes a message older than a closed chunk anyway (a
+        repair copies a foreign file's order as it is)."""
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {sorted(COMPRESSIONS)}")
         if flush_every_messages < 1 or flush_every_s <= 0:
@@ -222,6 +245,10 @@ class McapFile:
         self._fsync = fsync
         self._unflushed = 0
         self._chunk_start_ns = 0
+        self.log_time_floor_ns = log_time_floor_ns  # the last log time of the closed chunks
+        self._refuse_late = refuse_late
+        self._open_max_ns = log_time_floor_ns  # the latest log time in the open chunk
+        self.reordered = 0  # messages put before others of the open chunk
         self._schema_ids: dict[str, int] = {}
         self._stream = open(path, "xb")
         self._mcap = Writer(self._stream, chunk_size=chunk_size,
@@ -245,9 +272,18 @@ class McapFile:
 
     def write(self, channel_id: int, payload: bytes, log_time_ns: int, publish_time_ns: int,
               sequence: int) -> None:
-        """Append one message; close the chunk when the crash bound says so."""
+        """Append one message to the open chunk; close it when the crash bound says so.
+        LogTimeOrderError (nothing written) for a log time before a closed chunk's."""
+        if log_time_ns < self.log_time_floor_ns and self._refuse_late:
+            raise LogTimeOrderError(
+                f"{self.path.name}: log time {log_time_ns} ns is before {self.log_time_floor_ns}"
+                f" ns, already in a closed chunk (refused: log time must not decrease in file "
+                f"order)")
+        if log_time_ns < self._open_max_ns:
+            self.reordered += 1
+        else:
+            self._open_max_ns = log_time_ns
         self.unflushed.append((channel_id, payload, log_time_ns, publish_time_ns, sequence))
-        self._mcap.add_message(channel_id, log_time_ns, payload, publish_time_ns, sequence)
         self.counts[channel_id] += 1
         if log_time_ns < self.start_ns:
             self.start_ns = log_time_ns
@@ -261,8 +297,14 @@ class McapFile:
             self.flush()
 
     def flush(self) -> None:
-        """Write the open chunk and hand it to the OS (and to the disk if fsync was asked)."""
+        """Write the open chunk, sorted by log time, and hand it to the OS (and to the disk
+        if fsync was asked)."""
+        add = self._mcap.add_message
+        for channel_id, payload, log_time_ns, publish_time_ns, sequence in sorted(
+                self.unflushed, key=_log_time):
+            add(channel_id, log_time_ns, payload, publish_time_ns, sequence)
         self._mcap.flush()
+        self.log_time_floor_ns = max(self.log_time_floor_ns, self._open_max_ns)
         if self._fsync:
             os.fsync(self._stream.fileno())
         self._unflushed = 0
@@ -277,7 +319,9 @@ class McapFile:
         self._stream.close()
 
     def close(self) -> None:
-        """Write the summary, index and footer; the file is then complete."""
+        """Write the open chunk, the summary, index and footer; the file is then complete."""
+        if self.unflushed:
+            self.flush()
         self._mcap.finish()
         self._stream.flush()
         if self._fsync:
@@ -324,6 +368,8 @@ class BagWriter:
         self._finished_files: list[FileEntry] = []
         self._file: McapFile | None = None
         self._write_interrupted = False
+        self._floor_ns = 0  # of the finished files
+        self._reordered = 0  # in the finished files
         self._open_file()
 
     def __enter__(self) -> "BagWriter":
@@ -352,7 +398,8 @@ class BagWriter:
 
     def write(self, channel: int | str, payload: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
-        """Record one exact CDR payload; log time is the bag's clock (use simulated time)."""
+        """Record one exact CDR payload; log time is the bag's clock (use simulated time).
+        LogTimeOrderError for a log time before log_time_floor_ns (nothing is written)."""
         file = self._file
         if file is None:
             raise ValueError("bag writer is closed")
@@ -361,8 +408,13 @@ class BagWriter:
         sequence = self._sequences[channel]
         self._sequences[channel] = sequence + 1
         self._write_interrupted = True  # stays set if a signal's exception escapes below
-        file.write(channel, payload, log_time_ns,
-                   log_time_ns if publish_time_ns is None else publish_time_ns, sequence)
+        try:
+            file.write(channel, payload, log_time_ns,
+                       log_time_ns if publish_time_ns is None else publish_time_ns, sequence)
+        except LogTimeOrderError:  # refused before anything changed
+            self._sequences[channel] = sequence
+            self._write_interrupted = False
+            raise
         if self._max_file_bytes and file.flushed_bytes >= self._max_file_bytes:
             self._roll_over()
         self._write_interrupted = False
@@ -370,6 +422,16 @@ class BagWriter:
     def flush(self) -> None:
         """Put everything written so far on disk now (e.g. before a pause of the loop)."""
         self._require_open().flush()
+
+    @property
+    def log_time_floor_ns(self) -> int:
+        """The earliest log time write() still takes: the last one of the closed chunks."""
+        return self._file.log_time_floor_ns if self._file is not None else self._floor_ns
+
+    @property
+    def reordered(self) -> int:
+        """Messages that arrived after a later one of their chunk and were put before it."""
+        return self._reordered + (self._file.reordered if self._file is not None else 0)
 
     def close(self) -> None:
         """Complete the MCAP file and write the final metadata.yaml; idempotent.
@@ -414,7 +476,7 @@ class BagWriter:
     def _open_file(self) -> None:
         index = len(self._finished_files)
         self._file = McapFile(self.folder / f"{self.folder.name}_{index}.mcap",
-                              **self._file_options)
+                              log_time_floor_ns=self._floor_ns, **self._file_options)
         for channel_id, topic in self._topics.items():
             if self._file.add_channel(topic) != channel_id:
                 raise RuntimeError("channel ids changed across split files")
@@ -431,6 +493,7 @@ class BagWriter:
                           {"serialized_metadata": serialize_bag_metadata(metadata)})
         file.close()
         self._finished_files.append(file.entry())
+        self._floor_ns, self._reordered = file.log_time_floor_ns, self._reordered + file.reordered
         self._file = None
 
     def _roll_over(self) -> None:

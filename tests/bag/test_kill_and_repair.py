@@ -186,16 +186,21 @@ def test_close_after_an_interrupted_write_loses_nothing(tmp_path, before):
     def interrupted(*args):
         raise KeyboardInterrupt
 
-    bag._file._mcap.add_message = interrupted  # a SIGINT inside the MCAP library's code
+    # A SIGINT inside the MCAP library's code, which the open chunk reaches when it closes
+    # (at the next multiple of 100 messages).
+    bag._file._mcap.add_message = interrupted
+    last = before
     with pytest.raises(KeyboardInterrupt):
-        bag.write(clock, payload, before)
+        for last in range(before, before + 100):
+            bag.write(clock, payload, last)
+    assert last == (before // 100 + 1) * 100 - 1  # the write that closed the chunk
     bag.close()
-    assert [lt for _, lt in read_with_rosbags(folder)] == list(range(before + 1))
+    assert [lt for _, lt in read_with_rosbags(folder)] == list(range(last + 1))
     metadata = yaml.safe_load((folder / "metadata.yaml").read_text())[
         "rosbag2_bagfile_information"]
     assert [(t["topic_metadata"]["name"], t["message_count"])
             for t in metadata["topics_with_message_count"]] == [
-        (contract.CLOCK_TOPIC, before + 1), (contract.STATE_TOPIC, 0)]
+        (contract.CLOCK_TOPIC, last + 1), (contract.STATE_TOPIC, 0)]
 
 
 @pytest.fixture(scope="module")
