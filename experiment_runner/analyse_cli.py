@@ -39,6 +39,7 @@ from experiment_runner.analysis.metrics import (
     summarise_run,
 )
 from experiment_runner.analysis.report import KEY_METRICS, ReportFigure, write_report
+from experiment_runner.bag.gaps import StepReport, step_report, steps_in
 from experiment_runner.bag.reader import (
     CONFIGURATION_TOPIC,
     BagDamageWarning,
@@ -360,19 +361,22 @@ def _analyse_parser() -> argparse.ArgumentParser:
 def _bag_notes(notes: list[str]) -> Iterator[None]:
     """Collect the reader's warnings about a bag as one-line notes (damage is reported from
     the damage lists, not from its warnings); other warnings pass through."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", BagWarning)
-        try:
+    caught: list = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", BagWarning)
             yield
-        finally:
-            for warning in caught:
-                if issubclass(warning.category, BagDamageWarning):
-                    continue
-                if issubclass(warning.category, BagWarning):
-                    notes.append(str(warning.message))
-                else:
-                    warnings.showwarning(warning.message, warning.category,
-                                         warning.filename, warning.lineno)
+    finally:
+        # Passed on once the recording has stopped: inside it, showwarning appends to the
+        # list being walked (a numpy warning made this loop forever, filling the memory).
+        for warning in caught:
+            if issubclass(warning.category, BagDamageWarning):
+                continue
+            if issubclass(warning.category, BagWarning):
+                notes.append(str(warning.message))
+            else:
+                warnings.showwarning(warning.message, warning.category,
+                                     warning.filename, warning.lineno)
 
 
 def _damage_fields(damage: list[Damage], notes: list[str]) -> dict:
@@ -381,6 +385,30 @@ def _damage_fields(damage: list[Damage], notes: list[str]) -> dict:
     return {"damage": [{"bag": str(d.path.parent), **d.as_dict()} for d in damage],
             "messages_lost": None if None in lost else sum(lost),
             "warnings": notes}
+
+
+def _gap_fields(report: StepReport | None, summary: Mapping, origin_s: float = 0.0
+                ) -> tuple[dict, list[str]]:
+    """The --json fields on missing steps, and the stderr lines that say so: each gap, and
+    which metrics were computed over missing states. ``origin_s``: the stamp of the first
+    state, where the summary's times start."""
+    if report is None:
+        return {"gaps": [], "steps": None, "metrics_over_gaps": None}, []
+    lines = [f"missing steps: {line}" for line in report.lines()]
+    over = None
+    if report.missing:
+        window = summary.get("vibration_window_s")
+        state_gaps = [g for g in report.gaps if g.topic == contract.STATE_TOPIC]
+        in_window = steps_in(state_gaps, window[0] + origin_s,
+                             window[1] + origin_s) if window else None
+        over = {"record": report.missing, "vibration_window": in_window}
+        lines.append(
+            f"the metrics are computed over {summary.get('state_samples')} states with "
+            f"{report.missing} missing (travel, tracking, sync and force span the whole "
+            f"record" + (f"; the vibration window {window[0]:.3f}-{window[1]:.3f} s holds "
+                         f"{in_window} of them)" if window else ")"))
+    return {"gaps": [g.as_dict() for g in report.gaps], "steps": report.as_dict(),
+            "metrics_over_gaps": over}, lines
 
 
 def _analyse(args, damage: list[Damage]) -> tuple[dict, Any]:
@@ -426,13 +454,25 @@ def analyse_main(argv: list[str] | None = None) -> int:
             print(json.dumps({"bag": str(args.bag), "refused": str(exc),
                               **_damage_fields(refused, notes)}, indent=2))
         return 1
+    try:
+        with warnings.catch_warnings():  # the damage is reported once, from the load above
+            warnings.simplefilter("ignore", BagWarning)
+            steps = step_report(args.bag, salvage=args.salvage,
+                                configuration=record.configuration if record else None)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"analyse-bag: {exc}", file=sys.stderr)
+        return 1
+    origin_s = record.state_time_ns[0] / 1e9 if record is not None else 0.0
+    gap_fields, gap_lines = _gap_fields(steps, summary, origin_s)
     for note in notes:
         print(f"analyse-bag: warning: {note}", file=sys.stderr)
     for part in damage:
         print(f"analyse-bag: missing from {part.path.parent}: {part}", file=sys.stderr)
+    for line in gap_lines:
+        print(f"analyse-bag: warning: {line}", file=sys.stderr)
     if args.json or args.stream:
-        print(json.dumps({**summary, **_damage_fields(damage, notes)}, indent=2,
-                         default=float))
+        print(json.dumps({**summary, **_damage_fields(damage, notes), **gap_fields},
+                         indent=2, default=float))
     else:
         print(f"{args.bag}: {summary['state_samples']} states over "
               f"{summary['duration_s']:.3f} s")

@@ -19,7 +19,8 @@ tool (rqt, PlotJuggler, Foxglove's bridge, ``ros2 topic echo``)
 can watch an experiment again this way. Ctrl-C (SIGINT) or SIGTERM stops cleanly, exit 0.
 
 Reads closed MCAP files, compressed or not, split or not; a bag whose recorder was killed
-needs ``repair-bag`` first.
+needs ``repair-bag`` first. Steps missing from the bag (found by their stamps) are named in a
+warning at the start.
 """
 import argparse
 import contextlib
@@ -42,6 +43,7 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from experiment_runner.bag.gaps import step_report
 from experiment_runner.bag.reader import bag_files, mcap_overview
 from platform_sim import contract
 from platform_sim.node_main import STOP_POLL_S, close_nodes, spin_until_stopped
@@ -198,6 +200,13 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _warn_of_gaps(player: Node, bag: Path) -> None:
+    """Say which steps the bag lacks (by their stamps) before replaying it without them."""
+    report = step_report(bag)
+    for line in report.lines() if report is not None else ():
+        player.get_logger().warning(f"{bag}: replayed without them: {line}")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else ["bag-player", *argv]
     args = parser().parse_args(remove_ros_args(argv)[1:])
@@ -217,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bag-player: {exc}", file=sys.stderr)
             return 1
         executor.add_node(player)
+        _warn_of_gaps(player, args.bag)
         if args.foxglove is not None:
             from experiment_runner.foxglove_bridge import for_player  # (it imports this module)
             bridge = for_player(player, args.foxglove)

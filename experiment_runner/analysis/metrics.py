@@ -609,9 +609,11 @@ def summarise_run(record, *, settle_band_abs_m=None, settle_band_fraction=0.02,
         "vibration_window_basis": basis,
         "vibration": _vibration_metrics(run, window, vibration_band_hz),
         "tracking": None if ref is None else _tracking_metrics(run, window),
+        # None for a record without commands (a recorder that took the state alone)
         "command_force": {motor: _command_force_metrics(run.command_t_s, run.command_force_n[:, k],
                                                         chattering_cutoff_hz)
-                          for k, motor in enumerate(MOTOR_JOINTS)},
+                          for k, motor in enumerate(MOTOR_JOINTS)}
+        if len(run.command_t_s) >= 2 else None,
         "peak_applied_force_n": float(np.max(np.abs(run.applied_force_n))),
         "sync": {"rms_m": sync.rms, "max_abs_m": sync.max_abs},
         "difference_from": {name: run_difference(run, other)

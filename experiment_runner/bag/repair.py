@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 from mcap.records import Channel, Message, Metadata, Schema
 
+from experiment_runner.bag.gaps import describe, step_report
 from experiment_runner.bag.reader import (
     BagError,
     BagWarning,
@@ -278,7 +279,8 @@ def complete_interrupted_bag(folder: Path, topics: Mapping[int, Topic],
 
 
 def main(argv: list[str] | None = None) -> int:
-    """repair-bag <folder>...: complete bags left by a killed recorder, rewrite damaged ones."""
+    """repair-bag <folder>...: complete bags left by a killed recorder, rewrite damaged ones;
+    then name the steps the bag lacks (by their stamps), whatever lost them."""
     parser = argparse.ArgumentParser(prog="repair-bag", description=main.__doc__)
     parser.add_argument("folders", nargs="+", type=Path, metavar="folder")
     arguments = parser.parse_args(argv)
@@ -286,6 +288,9 @@ def main(argv: list[str] | None = None) -> int:
     for folder in arguments.folders:
         try:
             print(repair_bag(folder))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BagWarning)
+                print(f"  steps: {describe(step_report(folder), folder)}")
         except (BagError, OSError) as exc:
             print(f"repair-bag: {exc}", file=sys.stderr)
             status = 1

@@ -221,8 +221,25 @@ def test_salvage_reads_all_but_exactly_the_lost_messages(damaged, capsys):
     report = json.loads(out)
     assert report["state_samples"] == STEPS - len(lost_states)
     assert report["messages_lost"] == len(lost)
+    # the chunk's steps, each per-step topic's a range of its own, counted by their stamps
+    lost_steps = {topic: sorted(t // 1_000_000 for name, t in lost if name == topic)
+                  for topic in (contract.CLOCK_TOPIC, contract.STATE_TOPIC,
+                                contract.COMMAND_TOPIC)}
+    assert all(steps == list(range(steps[0], steps[-1] + 1)) for steps in lost_steps.values())
+    assert [(g["topic"], g["first_step"], g["last_step"], g["count"])
+            for g in report["gaps"]] == [(topic, steps[0], steps[-1], len(steps))
+                                         for topic, steps in lost_steps.items()]
+    assert report["metrics_over_gaps"]["record"] == len(lost_states)
     assert [line for line in err.splitlines() if "missing" in line] == [
-        f"analyse-bag: missing from {folder}: {report['damage'][0]['text']}"]
+        f"analyse-bag: missing from {folder}: {report['damage'][0]['text']}",
+        *[f"analyse-bag: warning: missing steps: {topic}: {len(steps)} steps missing, "
+          f"{steps[0] / 1e3:.3f}-{steps[-1] / 1e3:.3f} s (steps {steps[0]}-{steps[-1]})"
+          for topic, steps in lost_steps.items()],
+        f"analyse-bag: warning: the metrics are computed over {STEPS - len(lost_states)} "
+        f"states with {len(lost_states)} missing (travel, tracking, sync and force span the "
+        f"whole record; the vibration window {report['vibration_window_s'][0]:.3f}-"
+        f"{report['vibration_window_s'][1]:.3f} s holds "
+        f"{report['metrics_over_gaps']['vibration_window']} of them)"]
 
 
 def test_repair_rewrites_exactly_the_intact_messages(damaged, capsys):
