@@ -139,9 +139,14 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
         rclpy.init(context=context, domain_id=lease.domain_id)
         processes: list[NodeProcess] = []
         node = plant = executor = bridge = None
+        close_error = ""
         configuration = configuration_json(experiment)
-        writer = BagWriter(bag_dir, compression=options.compression,
-                           custom_data={"configuration": configuration})
+        try:
+            writer = BagWriter(bag_dir, compression=options.compression,
+                               custom_data={"configuration": configuration})
+        except OSError as exc:  # a disk too full for the bag's reserve, a read-only one
+            raise GraphError(f"{experiment.name}: cannot begin the bag {bag_dir}: "
+                             f"{exc.strerror or exc}") from None
         try:
             bridge = foxglove_bridge.in_process(options.foxglove_port, context)
             node = rclpy.create_node("experiment_runner", context=context,
@@ -226,10 +231,9 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             except (KeyboardInterrupt, ExternalShutdownException):
                 end(f"interrupted at step {recorder.complete_steps}")
             except Exception as exc:  # a failing callback (plant, recorder, disk)
-                trace = log_dir / "experiment_runner.traceback"
-                trace.write_text(traceback.format_exc())
-                end(f"{type(exc).__name__} at step {recorder.complete_steps}: {exc} "
-                    f"(traceback in {trace})")
+                where = _keep_traceback(log_dir / "experiment_runner.traceback",
+                                        traceback.format_exc())
+                end(f"{type(exc).__name__} at step {recorder.complete_steps}: {exc} ({where})")
             finished = time.monotonic()
             reason = outcome.result()
             rejected = _rejected_commands(plant)
@@ -242,7 +246,10 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
             loop_wall_s = plant.loop_wall_s
         finally:
             with closing():  # a stop signal now takes effect once all is closed
-                writer.close()
+                try:
+                    writer.close()
+                except OSError as exc:  # the summary did not fit after all
+                    close_error = f"the bag could not be closed: {exc.strerror or exc}"
                 if bridge is not None:
                     bridge.close()
                 peak_rss_mb = {p.name: p.peak_rss_mb() for p in processes}
@@ -252,10 +259,31 @@ def run_experiment(experiment: Experiment, bag_dir: Path, log_dir: Path | None =
                 # latched reference and configuration, and a plant still re-sending its
                 # state, would reach the next run leasing this domain.
                 close_nodes(executor, plant, node, context=context)
+    if writer.disk_full is not None:  # the chunk that did not fit is not in the bag
+        done = recorder.steps_in_bag
+        if reason.startswith("disk full"):
+            raise GraphError(f"{experiment.name}: {reason}; bag closed with {done} steps"
+                             + (f"; {close_error}" if close_error else ""))
+    if close_error:
+        reason = f"{reason}; {close_error}" if reason else close_error
     if reason:
         raise GraphError(f"{experiment.name}: {reason} (bag closed with {done} steps: "
                          f"{bag_dir})")
     return RunResult(bag_dir, done, finished - started, loop_wall_s, log_dir, peak_rss_mb)
+
+
+def _keep_traceback(path: Path, text: str) -> str:
+    """Write a failure's traceback once (a first one is never overwritten); says where it
+    is, or in one line why it could not be written (a full disk)."""
+    try:
+        with open(path, "x", encoding="utf-8") as stream:
+            stream.write(text)
+    except FileExistsError:
+        return f"traceback of an earlier failure kept in {path}"
+    except OSError as exc:
+        path.unlink(missing_ok=True)  # no empty or half file beside a good bag
+        return f"traceback not written: {exc.strerror or exc}"
+    return f"traceback in {path}"
 
 
 def _rejected_commands(plant: PlantNode) -> dict[str, int]:

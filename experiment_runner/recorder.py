@@ -27,7 +27,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from experiment_runner.bag.writer import BagWriter
+from experiment_runner.bag.writer import BagWriter, DiskFullError, format_bytes
 from platform_sim import contract
 from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS
 
@@ -127,7 +127,24 @@ class Recorder:
             self._on_error(self.error)
             return
         if fresh:
-            self.writer.write(self._channels[topic], cdr, stamp_ns)
+            try:
+                self.writer.write(self._channels[topic], cdr, stamp_ns)
+            except DiskFullError as exc:
+                self._disk_full(exc, stamp_ns // self.ledger.period_ns)
+
+    def _disk_full(self, exc: DiskFullError, step: int) -> None:
+        """The writer stopped before the disk was full: the run ends, its bag whole."""
+        if not self.error:
+            self.error = (f"disk full at step {step} ({exc.folder}, "
+                          f"{format_bytes(exc.free_bytes)} left)")
+            self._on_error(self.error)
+
+    @property
+    def steps_in_bag(self) -> int:
+        """Steps every data topic has in the bag (after a disk-full stop, fewer than
+        complete_steps: the chunk that did not fit is not in it)."""
+        counts = self.writer.message_counts
+        return min(counts[topic] for topic in DATA_TOPICS)
 
     def publish_latched(self, topic: str, msg_type: type, cdr: bytes) -> None:
         """Publish ``cdr`` on ``topic`` (reliable, transient local) and record those bytes."""
@@ -137,12 +154,19 @@ class Recorder:
                                    event_callbacks=NO_PUBLISHER_EVENTS).publish(cdr)
         self.writer.write(self.writer.add_topic(topic, type_name(msg_type), "transient_local"),
                           cdr, 0)
+        self.writer.flush()  # a chunk of its own: the loop's chunks are measured apart
 
     def _on_parameter_event(self, cdr: bytes) -> None:
         """Changes only: every node announces its declarations at start-up too."""
         if deserialize_message(cdr, ParameterEvent).changed_parameters:
-            self.writer.write(self._parameters_channel, cdr, self._event_time(
+            self._write_event(self._parameters_channel, cdr, self._event_time(
                 self.ledger.complete_steps * self.ledger.period_ns))
+
+    def _write_event(self, channel: int, cdr: bytes, log_time_ns: int) -> None:
+        try:
+            self.writer.write(channel, cdr, log_time_ns)
+        except DiskFullError as exc:
+            self._disk_full(exc, self.ledger.complete_steps)
 
     def _event_time(self, stamp_ns: int) -> int:
         """An event's log time: its stamp, or, if it comes after a chunk later than that
@@ -152,6 +176,6 @@ class Recorder:
 
     def _event_callback(self, channel: int):
         def callback(cdr: bytes) -> None:
-            self.writer.write(channel, cdr, self._event_time(leading_stamp_ns(cdr)))
+            self._write_event(channel, cdr, self._event_time(leading_stamp_ns(cdr)))
             self._on_event(cdr)
         return callback

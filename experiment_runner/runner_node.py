@@ -11,8 +11,9 @@ Examples::
     experiment-runner --repeat results/try/bags/cyclic --output results/again
 
 Exit codes: 0 the run completed; 1 the run failed or was stopped by SIGINT or SIGTERM (the
-reason is printed, the bag is closed and complete up to that step); 2 the configuration is
-invalid (nothing was started).
+reason is printed, the bag is closed and complete up to that step; a disk that fills stops
+the recording before it is full); 2 the configuration is invalid, or the bag's estimated size
+exceeds the free space under --output (unless --no-space-check); nothing was started.
 """
 import argparse
 import json
@@ -25,6 +26,7 @@ from experiment_runner.bag.reader import CONFIGURATION_TOPIC, iter_messages
 from experiment_runner.experiment import Experiment, set_setting
 from experiment_runner.graph import RunOptions, run_experiment
 from experiment_runner.processes import DISCOVERY_RANGES, GraphError
+from experiment_runner.space import space_problem
 from platform_sim.stopping import stop_on_signals
 
 MAX_DOMAIN_ID = 232  # the highest whose ports Fast DDS can compute (ROS 2's domain ID docs)
@@ -78,6 +80,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--foxglove", type=int, metavar="PORT",
                    help="serve the run live to Foxglove on ws://127.0.0.1:PORT")
+    p.add_argument("--no-space-check", action="store_true",
+                   help="start even if the bag's estimated size exceeds the free space (the "
+                        "recording then stops before the disk is full)")
     p.add_argument("--print-config", action="store_true",
                    help="print the complete configuration as JSON and exit")
     return p
@@ -107,11 +112,23 @@ def main(argv: list[str] | None = None) -> int:
     options = RunOptions(compression=args.compression, show_progress=not args.quiet,
                          domain_id=args.domain, discovery_range=args.discovery_range,
                          foxglove_port=args.foxglove)
+    if not args.no_space_check:
+        try:
+            problem = space_problem(experiment, output, args.compression)
+        except (ValueError, OSError) as exc:
+            problem = f"{experiment.name}: cannot estimate the bag's size: {exc}"
+        if problem:
+            print(f"experiment-runner: {problem}", file=sys.stderr)
+            return 2
     try:
         result = run_experiment(experiment, output / "bags" / experiment.name,
                                 output / "logs" / experiment.name, options)
     except GraphError as exc:
         print(f"experiment-runner: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # the output folder or its logs cannot be made (a full disk)
+        print(f"experiment-runner: {experiment.name}: {exc.strerror or exc}"
+              f"{f' ({exc.filename})' if exc.filename else ''}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:  # while the graph started or closed; in the loop, a GraphError
         print(f"experiment-runner: {experiment.name}: interrupted (the bag, if begun, is "

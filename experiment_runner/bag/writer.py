@@ -24,9 +24,18 @@ message that arrives late is *reordered* within the open chunk (counted in `reor
 older than a chunk already closed cannot be: it is *refused* with LogTimeOrderError, before
 anything changes; a recorder whose sources lag (diagnostics, parameter events) stamps those
 at `max(stamp, log_time_floor_ns)` instead.
+
+A disk that fills: with `space_guard` (BagWriter's default) the bag keeps a reserve file
+(.space_reserve, RESERVE_BYTES) for its summary and metadata.yaml, and before each chunk checks
+the free space of its filesystem: the chunk is written only if it fits with an estimate of the
+summary beside it, and the recording stops (DiskFullError, an OSError with errno ENOSPC) as
+soon as the next chunk might not fit. Either way nothing of the file is torn: close() then
+releases the reserve and completes the file up to its last chunk (the messages of a chunk that
+did not fit are dropped, and counted out of metadata.yaml), so every reader opens it.
 """
+import errno
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
@@ -60,6 +69,85 @@ DEFAULT_FLUSH_EVERY_S = 0.25
 
 # RMW_DURATION_INFINITE as publishers report it in the offered QoS rosbag2 records.
 INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
+
+
+RESERVE_FILE = ".space_reserve"
+RESERVE_BYTES = 64 * 1024  # metadata.yaml twice (its temporary copy), the runner's last lines
+
+
+class DiskFullError(OSError):
+    """The bag's filesystem cannot take the next chunk: the recording stopped before the disk
+    was full. `free_bytes`: what was left; `written`: whether the chunk being closed was."""
+
+    def __init__(self, folder: Path, free_bytes: int, needed_bytes: int, written: bool):
+        super().__init__(errno.ENOSPC, f"disk full ({folder}, {format_bytes(free_bytes)} "
+                                       f"left)")
+        self.folder, self.free_bytes = folder, free_bytes
+        self.needed_bytes, self.written = needed_bytes, written
+
+
+def format_bytes(count: int) -> str:
+    for unit, size in (("GB", 1 << 30), ("MB", 1 << 20), ("KB", 1 << 10)):
+        if abs(count) >= size:
+            return f"{count / size:.1f} {unit}"
+    return f"{count} B"
+
+
+def free_bytes(path: Path) -> int:
+    """Bytes an unprivileged writer may still put on the filesystem holding ``path``."""
+    stat = os.statvfs(path)
+    return stat.f_bavail * stat.f_frsize
+
+
+class SpaceGuard:
+    """The free-space policy of one bag folder: a reserve file, a check before each chunk."""
+
+    def __init__(self, folder: Path, reserve_bytes: int = RESERVE_BYTES):
+        self.folder = folder
+        self.reserve = folder / RESERVE_FILE
+        self.recent: list[int] = []  # bytes the last chunks took in the file
+        self.summary_estimate = lambda: 0  # what close() still writes; set by the bag
+        with open(self.reserve, "wb") as stream:
+            try:
+                os.posix_fallocate(stream.fileno(), 0, reserve_bytes)
+            except OSError as exc:
+                stream.close()
+                self.reserve.unlink(missing_ok=True)
+                if exc.errno == errno.ENOSPC:
+                    raise DiskFullError(folder, free_bytes(folder), reserve_bytes,
+                                        False) from None
+                raise
+
+    def before_chunk(self, chunk_bytes: int, compressed_bound: Callable[[], int]) -> None:
+        """DiskFullError if the chunk and the summary would not fit. ``chunk_bytes``: its
+        uncompressed size, a bound of what it takes; near the end of the space the chunk's
+        payloads are compressed to bound it closer (``compressed_bound``)."""
+        free = free_bytes(self.folder)
+        needed = self._bound(chunk_bytes) + self.summary_estimate()
+        if free < needed:
+            needed = self._bound(compressed_bound()) + self.summary_estimate()
+            if free < needed:
+                raise DiskFullError(self.folder, free, needed, False)
+
+    def after_chunk(self, written_bytes: int | None) -> None:
+        """DiskFullError (the chunk is written) if the next chunk, twice as large as the
+        larger of the last two regular ones, and the summary might not fit. None: a chunk
+        closed early (a flush()), not a measure of the next."""
+        if written_bytes is not None:
+            self.recent = [*self.recent[-1:], written_bytes]
+        needed = 2 * max(self.recent, default=0) + 8192 + self.summary_estimate()
+        free = free_bytes(self.folder)
+        if free < needed:
+            raise DiskFullError(self.folder, free, needed, True)
+
+    @staticmethod
+    def _bound(chunk_bytes: int) -> int:
+        # a compressed chunk: at most its input and a few hundred bytes (zstd, lz4 frames);
+        # its message index; a filesystem's page rounding
+        return chunk_bytes + chunk_bytes // 64 + 8192
+
+    def release(self) -> None:
+        self.reserve.unlink(missing_ok=True)
 
 
 class LogTimeOrderError(ValueError):
@@ -224,6 +312,7 @@ class McapFile:
         fsync: bool = False,
         log_time_floor_ns: int = 0,
         refuse_late: bool = True,
+        space_guard: SpaceGuard | None = None,
     ):
         """`log_time_floor_ns`: the latest log time already in the bag (a split file starts
         there). `refuse_late=False` writes a message older than a closed chunk anyway (a
@@ -249,6 +338,10 @@ class McapFile:
         self._refuse_late = refuse_late
         self._open_max_ns = log_time_floor_ns  # the latest log time in the open chunk
         self.reordered = 0  # messages put before others of the open chunk
+        self._guard = space_guard
+        self._compression = compression
+        self._unflushed_bytes = 0
+        self._flushed_range = (TIME_MAX_NS, 0)  # start_ns, end_ns of the chunks written
         self._schema_ids: dict[str, int] = {}
         self._stream = open(path, "xb")
         self._mcap = Writer(self._stream, chunk_size=chunk_size,
@@ -284,6 +377,7 @@ class McapFile:
         else:
             self._open_max_ns = log_time_ns
         self.unflushed.append((channel_id, payload, log_time_ns, publish_time_ns, sequence))
+        self._unflushed_bytes += len(payload) + 64  # its record, its index entry
         self.counts[channel_id] += 1
         if log_time_ns < self.start_ns:
             self.start_ns = log_time_ns
@@ -296,20 +390,50 @@ class McapFile:
                 or log_time_ns - self._chunk_start_ns >= self._flush_every_ns):
             self.flush()
 
-    def flush(self) -> None:
+    def flush(self, regular: bool = True) -> None:
         """Write the open chunk, sorted by log time, and hand it to the OS (and to the disk
-        if fsync was asked)."""
+        if fsync was asked). ``regular``: a chunk closed by the crash bound (not early)."""
+        if self._guard is not None and self.unflushed:  # nothing written if it raises
+            self._guard.before_chunk(self._unflushed_bytes, self._compressed_bound)
+        start = self._stream.tell()
         add = self._mcap.add_message
         for channel_id, payload, log_time_ns, publish_time_ns, sequence in sorted(
                 self.unflushed, key=_log_time):
             add(channel_id, log_time_ns, payload, publish_time_ns, sequence)
         self._mcap.flush()
         self.log_time_floor_ns = max(self.log_time_floor_ns, self._open_max_ns)
+        self._flushed_range = (self.start_ns, self.end_ns)
         if self._fsync:
             os.fsync(self._stream.fileno())
         self._unflushed = 0
+        self._unflushed_bytes = 0
+        written = bool(self.unflushed)
         self.unflushed.clear()
         self.flushed_bytes = self._stream.tell()
+        if self._guard is not None and written:
+            self._guard.after_chunk(self.flushed_bytes - start if regular else None)
+
+    def _compressed_bound(self) -> int:
+        """About what the open chunk takes compressed: its payloads and record headers,
+        compressed as the file's chunks are."""
+        data = b"".join(payload + bytes(31) for _, payload, *_ in self.unflushed)
+        if self._compression == "zstd":
+            import zstandard
+            return len(zstandard.compress(data)) + 64 * len(self.counts)
+        if self._compression == "lz4":
+            import lz4.frame
+            return len(lz4.frame.compress(data)) + 64 * len(self.counts)
+        return len(data)
+
+    def discard_unflushed(self) -> list[tuple[int, bytes, int, int, int]]:
+        """Drop the open chunk's messages (they did not fit); they are counted out."""
+        dropped = list(self.unflushed)
+        for channel_id, *_ in dropped:
+            self.counts[channel_id] -= 1
+        self.unflushed.clear()
+        self._unflushed = self._unflushed_bytes = 0
+        self.start_ns, self.end_ns = self._flushed_range
+        return dropped
 
     def entry(self) -> FileEntry:
         return FileEntry(self.path.name, sum(self.counts.values()), self.start_ns, self.end_ns)
@@ -347,9 +471,11 @@ class BagWriter:
         fsync: bool = False,
         max_file_bytes: int | None = None,
         custom_data: Mapping[str, str] | None = None,
+        space_guard: bool = True,
     ):
         """`max_file_bytes` splits the bag like `ros2 bag record --max-bag-size` (checked
-        after each chunk); `fsync` also protects the flushed chunks against power loss."""
+        after each chunk); `fsync` also protects the flushed chunks against power loss;
+        `space_guard` stops the recording before the disk is full (DiskFullError)."""
         self.folder = Path(folder)
         if self.folder.exists() and any(self.folder.iterdir()):
             raise FileExistsError(f"bag folder {self.folder} exists and is not empty")
@@ -370,6 +496,12 @@ class BagWriter:
         self._write_interrupted = False
         self._floor_ns = 0  # of the finished files
         self._reordered = 0  # in the finished files
+        self.disk_full: DiskFullError | None = None  # set once the recording stopped for it
+        self.dropped = 0  # messages not written because the disk was full
+        self._guard = SpaceGuard(self.folder) if space_guard else None
+        self._chunks = 0  # closed so far, for the summary estimate
+        if self._guard is not None:
+            self._guard.summary_estimate = self._summary_estimate
         self._open_file()
 
     def __enter__(self) -> "BagWriter":
@@ -403,6 +535,9 @@ class BagWriter:
         file = self._file
         if file is None:
             raise ValueError("bag writer is closed")
+        if self.disk_full is not None:
+            self.dropped += 1
+            raise self.disk_full
         if channel.__class__ is str:
             channel = self._channel_ids[channel]
         sequence = self._sequences[channel]
@@ -415,13 +550,39 @@ class BagWriter:
             self._sequences[channel] = sequence
             self._write_interrupted = False
             raise
+        except DiskFullError as exc:  # the file is whole up to its last chunk
+            self._stop_for_disk_full(exc)
+            raise
         if self._max_file_bytes and file.flushed_bytes >= self._max_file_bytes:
             self._roll_over()
         self._write_interrupted = False
 
     def flush(self) -> None:
         """Put everything written so far on disk now (e.g. before a pause of the loop)."""
-        self._require_open().flush()
+        if self.disk_full is not None:
+            raise self.disk_full
+        try:
+            self._require_open().flush(regular=False)
+        except DiskFullError as exc:
+            self._stop_for_disk_full(exc)
+            raise
+
+    def _summary_estimate(self) -> int:
+        """A bound of what closing the file writes: its summary (schemas and channels again,
+        one index per chunk, statistics), its metadata record, and metadata.yaml."""
+        self._chunks += 1
+        topics = sum(len(t.definition) + len(t.name) + 160 + len(serialize_qos_profiles(
+            t.qos_profiles)) for t in self._topics.values())
+        metadata = len(serialize_bag_metadata(self._metadata()))
+        return 2 * topics + 2 * metadata + self._chunks * (160 + 24 * len(self._topics)) + 4096
+
+    def _stop_for_disk_full(self, exc: DiskFullError) -> None:
+        self._write_interrupted = False
+        self.disk_full = exc
+        if not exc.written and self._file is not None:
+            for channel_id, *_ in self._file.discard_unflushed():
+                self._sequences[channel_id] -= 1
+                self.dropped += 1
 
     @property
     def log_time_floor_ns(self) -> int:
@@ -452,6 +613,8 @@ class BagWriter:
                 return
             if self._file is None:
                 return
+            if self._guard is not None:
+                self._guard.release()  # the reserve's space is for what follows
             self._finish_file()
             write_metadata_yaml(self.folder, self._metadata(), fsync=self._fsync)
 
@@ -476,7 +639,8 @@ class BagWriter:
     def _open_file(self) -> None:
         index = len(self._finished_files)
         self._file = McapFile(self.folder / f"{self.folder.name}_{index}.mcap",
-                              log_time_floor_ns=self._floor_ns, **self._file_options)
+                              log_time_floor_ns=self._floor_ns, space_guard=self._guard,
+                              **self._file_options)
         for channel_id, topic in self._topics.items():
             if self._file.add_channel(topic) != channel_id:
                 raise RuntimeError("channel ids changed across split files")
