@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv run study test test-fast bench lint clean
+.PHONY: venv run study test test-fast soak bench lint clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,12 @@ study: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider tests examples
+
+# 30 minutes of simulated time through the lockstep graph under seeded faults (not in `make test`,
+# which runs a short version: tests/faults/test_soak.py); docs/faults.md gives the figures.
+soak: $(STAMP)
+	rm -rf results/soak
+	$(PY) -m experiment_runner.soak --output results/soak --sim-seconds 1800
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider -m "not graph" tests
