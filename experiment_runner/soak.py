@@ -232,21 +232,37 @@ def segment_args(args, name: str, first_bag: Path | None, domain: int) -> list[s
                       "--set", "trajectory.amplitude_m=0.02"]
 
 
+def _start_segment(args, name: str, first_bag: Path | None
+                   ) -> tuple[subprocess.Popen, Probe]:
+    """The segment's runner in a domain free when leased, and the probe there. The domain is
+    passed to the runner, which leases it again: another run may take it in between (the
+    runner then exits at once with "no free ROS domain"), so that is tried again."""
+    for _ in range(10):
+        with DomainLease() as lease:
+            domain = lease.domain_id
+        probe = Probe(domain)
+        runner = subprocess.Popen(segment_args(args, name, first_bag, domain), text=True,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  start_new_session=True)
+        probe.start()
+        deadline = time.monotonic() + 60
+        while not probe.matched() and runner.poll() is None and time.monotonic() < deadline:
+            _wait_or_exit(runner, 0.05)
+        if runner.poll() is None or runner.returncode == 0:
+            return runner, probe
+        _, err = runner.communicate()
+        probe.close()
+        if "no free ROS domain" not in err:
+            raise RuntimeError(f"{name}: the runner did not start: {err.strip()}")
+    raise RuntimeError(f"{name}: no free ROS domain in 10 tries")
+
+
 def run_segment(args, index: int, first_bag: Path | None, rng: random.Random,
                 faults: list[Fault], started: float) -> Segment:
     name = f"segment_{index:03d}"
     segment = Segment(name)
-    with DomainLease() as lease:
-        domain = lease.domain_id
-    probe = Probe(domain)
-    runner = subprocess.Popen(segment_args(args, name, first_bag, domain), text=True,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              start_new_session=True)
-    probe.start()
+    runner, probe = _start_segment(args, name, first_bag)
     try:
-        deadline = time.monotonic() + 60
-        while not probe.matched() and runner.poll() is None and time.monotonic() < deadline:
-            _wait_or_exit(runner, 0.05)
         while runner.poll() is None:
             _wait_or_exit(runner, rng.expovariate(1.0 / args.mean_fault_interval_s))
             sample = rss_mb(runner.pid)
@@ -350,7 +366,11 @@ def main(argv: list[str] | None = None) -> int:
     simulated = 0.0
     first_bag = None
     while simulated < args.sim_seconds and len(segments) < args.max_segments:
-        segment = run_segment(args, len(segments), first_bag, rng, faults, started)
+        try:
+            segment = run_segment(args, len(segments), first_bag, rng, faults, started)
+        except RuntimeError as exc:
+            problems.append(str(exc))
+            break
         segments.append(segment)
         bag = args.output / "bags" / segment.name
         if not bag.is_dir():

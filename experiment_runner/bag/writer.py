@@ -340,6 +340,7 @@ class McapFile:
         self.reordered = 0  # messages put before others of the open chunk
         self._guard = space_guard
         self._compression = compression
+        self.chunks = 0  # written with messages
         self._unflushed_bytes = 0
         self._flushed_range = (TIME_MAX_NS, 0)  # start_ns, end_ns of the chunks written
         self._schema_ids: dict[str, int] = {}
@@ -408,6 +409,7 @@ class McapFile:
         self._unflushed = 0
         self._unflushed_bytes = 0
         written = bool(self.unflushed)
+        self.chunks += written
         self.unflushed.clear()
         self.flushed_bytes = self._stream.tell()
         if self._guard is not None and written:
@@ -499,7 +501,7 @@ class BagWriter:
         self.disk_full: DiskFullError | None = None  # set once the recording stopped for it
         self.dropped = 0  # messages not written because the disk was full
         self._guard = SpaceGuard(self.folder) if space_guard else None
-        self._chunks = 0  # closed so far, for the summary estimate
+        self._chunks = 0  # in the finished files, for the summary estimate
         if self._guard is not None:
             self._guard.summary_estimate = self._summary_estimate
         self._open_file()
@@ -570,11 +572,11 @@ class BagWriter:
     def _summary_estimate(self) -> int:
         """A bound of what closing the file writes: its summary (schemas and channels again,
         one index per chunk, statistics), its metadata record, and metadata.yaml."""
-        self._chunks += 1
+        chunks = self._chunks + (self._file.chunks if self._file is not None else 0) + 1
         topics = sum(len(t.definition) + len(t.name) + 160 + len(serialize_qos_profiles(
             t.qos_profiles)) for t in self._topics.values())
         metadata = len(serialize_bag_metadata(self._metadata()))
-        return 2 * topics + 2 * metadata + self._chunks * (160 + 24 * len(self._topics)) + 4096
+        return 2 * topics + 2 * metadata + chunks * (160 + 24 * len(self._topics)) + 4096
 
     def _stop_for_disk_full(self, exc: DiskFullError) -> None:
         self._write_interrupted = False
@@ -658,6 +660,7 @@ class BagWriter:
         file.close()
         self._finished_files.append(file.entry())
         self._floor_ns, self._reordered = file.log_time_floor_ns, self._reordered + file.reordered
+        self._chunks += file.chunks
         self._file = None
 
     def _roll_over(self) -> None:
