@@ -42,6 +42,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
@@ -93,7 +94,10 @@ class Probe:
 
     def __init__(self, domain: int):
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain)
+        # rclpy's own SIGINT handler would only shut this context down: Ctrl-C must stop the
+        # soak (the running segment's runner is then stopped by PID, its bag closed).
+        rclpy.init(context=self.context, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("soak_probe", context=self.context,
                                       start_parameter_services=False)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -370,6 +374,9 @@ def main(argv: list[str] | None = None) -> int:
             segment = run_segment(args, len(segments), first_bag, rng, faults, started)
         except RuntimeError as exc:
             problems.append(str(exc))
+            break
+        except KeyboardInterrupt:  # the segment's runner was stopped; the rest is reported
+            problems.append(f"interrupted in segment {len(segments)}")
             break
         segments.append(segment)
         bag = args.output / "bags" / segment.name

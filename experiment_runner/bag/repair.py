@@ -36,6 +36,7 @@ from experiment_runner.bag.reader import (
 from experiment_runner.bag.records import Damage, file_records, framing_damage, is_complete
 from experiment_runner.bag.writer import (
     METADATA_FILE,
+    RESERVE_FILE,
     ROSBAG2_METADATA_RECORD,
     TIME_MAX_NS,
     FileEntry,
@@ -258,6 +259,7 @@ def _repair(folder: Path, files: Sequence[Path], unflushed_by_file: Mapping[Path
             repairs.append(repair)
             custom_data = custom_data or file_custom_data
     write_metadata_yaml(folder, tally.metadata(custom_data))
+    (folder / RESERVE_FILE).unlink(missing_ok=True)  # a killed writer's space reserve
     return RepairReport(folder, tuple(repairs), dict(tally.counts))
 
 

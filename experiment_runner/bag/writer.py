@@ -605,6 +605,8 @@ class BagWriter:
         file is kept as *.truncated). Nothing written is lost.
         """
         with closing():  # a second stop signal must not leave the bag half-closed
+            if self._guard is not None and self._file is not None:
+                self._guard.release()  # the reserve's space is for what follows
             if self._write_interrupted:
                 self._write_interrupted = False
                 file, self._file = self._file, None
@@ -615,8 +617,6 @@ class BagWriter:
                 return
             if self._file is None:
                 return
-            if self._guard is not None:
-                self._guard.release()  # the reserve's space is for what follows
             self._finish_file()
             write_metadata_yaml(self.folder, self._metadata(), fsync=self._fsync)
 

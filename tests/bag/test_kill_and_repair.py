@@ -195,6 +195,7 @@ def test_close_after_an_interrupted_write_loses_nothing(tmp_path, before):
             bag.write(clock, payload, last)
     assert last == (before // 100 + 1) * 100 - 1  # the write that closed the chunk
     bag.close()
+    assert not (folder / ".space_reserve").exists()  # its reserve released
     assert [lt for _, lt in read_with_rosbags(folder)] == list(range(last + 1))
     metadata = yaml.safe_load((folder / "metadata.yaml").read_text())[
         "rosbag2_bagfile_information"]
