@@ -202,7 +202,11 @@ def parser() -> argparse.ArgumentParser:
 
 def _warn_of_gaps(player: Node, bag: Path) -> None:
     """Say which steps the bag lacks (by their stamps) before replaying it without them."""
-    report = step_report(bag)
+    try:
+        report = step_report(bag)
+    except (OSError, ValueError) as exc:  # a damaged chunk: the replay meets it too
+        player.get_logger().warning(f"{bag}: steps not checked: {exc}")
+        return
     for line in report.lines() if report is not None else ():
         player.get_logger().warning(f"{bag}: replayed without them: {line}")
 
