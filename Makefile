@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # installed into the venv where npm is found; without it those tests skip, saying why.
 NODE_CLIENT := $(VENV)/node/node_modules/@foxglove/ws-protocol/package.json
 
-.PHONY: venv run study test test-fast bench lint clean
+.PHONY: venv run study test test-fast soak bench lint clean
 
 venv: $(STAMP) $(NODE_CLIENT)
 
@@ -41,6 +41,12 @@ study: $(STAMP)
 
 test: $(STAMP) $(NODE_CLIENT)
 	$(PY) -m pytest -q -p no:cacheprovider tests examples
+
+# 30 minutes of simulated time through the lockstep graph under seeded faults (not in `make test`,
+# which runs a short version: tests/faults/test_soak.py); docs/faults.md gives the figures.
+soak: $(STAMP)
+	rm -rf results/soak
+	$(PY) -m experiment_runner.soak --output results/soak --sim-seconds 1800
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider -m "not graph" tests

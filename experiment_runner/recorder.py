@@ -9,9 +9,10 @@ paces the bag right. The ledger checks every step arrives on every data topic ex
 repeats (after an alarm reset the plant re-sends the current step) are dropped, a gap is an
 error. The runner's own latched messages are recorded as it publishes them, /diagnostics (low
 rate, from every node) and the parameter changes on /parameter_events (a gain tuned during the
-run) through raw subscriptions. The recorder's own entities have no QoS-event handlers: each
-would be a waitable the executor walks on every step of the plant it shares the process with
-(see platform_sim.loop_entities).
+run) through raw subscriptions, at their stamp or, if a later chunk is closed already, at
+the bag's log-time floor (BagWriter keeps log time non-decreasing in file order). The
+recorder's own entities have no QoS-event handlers: each would be a waitable the executor
+walks on every step of the plant it shares the process with (see platform_sim.loop_entities).
 """
 import struct
 from collections.abc import Callable
@@ -26,7 +27,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from experiment_runner.bag.writer import BagWriter
+from experiment_runner.bag.writer import BagWriter, DiskFullError, format_bytes
 from platform_sim import contract
 from platform_sim.loop_entities import NO_PUBLISHER_EVENTS, NO_SUBSCRIPTION_EVENTS
 
@@ -126,7 +127,24 @@ class Recorder:
             self._on_error(self.error)
             return
         if fresh:
-            self.writer.write(self._channels[topic], cdr, stamp_ns)
+            try:
+                self.writer.write(self._channels[topic], cdr, stamp_ns)
+            except DiskFullError as exc:
+                self._disk_full(exc, stamp_ns // self.ledger.period_ns)
+
+    def _disk_full(self, exc: DiskFullError, step: int) -> None:
+        """The writer stopped before the disk was full: the run ends, its bag whole."""
+        if not self.error:
+            self.error = (f"disk full at step {step} ({exc.folder}, "
+                          f"{format_bytes(exc.free_bytes)} left)")
+            self._on_error(self.error)
+
+    @property
+    def steps_in_bag(self) -> int:
+        """Steps every data topic has in the bag (after a disk-full stop, fewer than
+        complete_steps: the chunk that did not fit is not in it)."""
+        counts = self.writer.message_counts
+        return min(counts[topic] for topic in DATA_TOPICS)
 
     def publish_latched(self, topic: str, msg_type: type, cdr: bytes) -> None:
         """Publish ``cdr`` on ``topic`` (reliable, transient local) and record those bytes."""
@@ -136,15 +154,28 @@ class Recorder:
                                    event_callbacks=NO_PUBLISHER_EVENTS).publish(cdr)
         self.writer.write(self.writer.add_topic(topic, type_name(msg_type), "transient_local"),
                           cdr, 0)
+        self.writer.flush()  # a chunk of its own: the loop's chunks are measured apart
 
     def _on_parameter_event(self, cdr: bytes) -> None:
         """Changes only: every node announces its declarations at start-up too."""
         if deserialize_message(cdr, ParameterEvent).changed_parameters:
-            self.writer.write(self._parameters_channel, cdr,
-                              self.ledger.complete_steps * self.ledger.period_ns)
+            self._write_event(self._parameters_channel, cdr, self._event_time(
+                self.ledger.complete_steps * self.ledger.period_ns))
+
+    def _write_event(self, channel: int, cdr: bytes, log_time_ns: int) -> None:
+        try:
+            self.writer.write(channel, cdr, log_time_ns)
+        except DiskFullError as exc:
+            self._disk_full(exc, self.ledger.complete_steps)
+
+    def _event_time(self, stamp_ns: int) -> int:
+        """An event's log time: its stamp, or, if it comes after a chunk later than that
+        was closed, the bag's floor (log time never decreases in file order; a reader takes
+        a /diagnostics message's time from its header)."""
+        return max(stamp_ns, self.writer.log_time_floor_ns)
 
     def _event_callback(self, channel: int):
         def callback(cdr: bytes) -> None:
-            self.writer.write(channel, cdr, leading_stamp_ns(cdr))
+            self._write_event(channel, cdr, self._event_time(leading_stamp_ns(cdr)))
             self._on_event(cdr)
         return callback

@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 from mcap.records import Channel, Message, Metadata, Schema
 
+from experiment_runner.bag.gaps import describe, step_report
 from experiment_runner.bag.reader import (
     BagError,
     BagWarning,
@@ -35,6 +36,7 @@ from experiment_runner.bag.reader import (
 from experiment_runner.bag.records import Damage, file_records, framing_damage, is_complete
 from experiment_runner.bag.writer import (
     METADATA_FILE,
+    RESERVE_FILE,
     ROSBAG2_METADATA_RECORD,
     TIME_MAX_NS,
     FileEntry,
@@ -155,7 +157,8 @@ def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None,
     temporary = path.with_name(path.name + ".repairing")
     temporary.unlink(missing_ok=True)
     output = McapFile(temporary, compression=_chunk_compression(path),
-                      flush_every_messages=REWRITE_CHUNK_MESSAGES, flush_every_s=3600.0)
+                      flush_every_messages=REWRITE_CHUNK_MESSAGES, flush_every_s=3600.0,
+                      refuse_late=False)  # a foreign file's order is copied as it is
     records = file_records(path)
     schemas: dict[int, Schema] = {}
     new_channel_ids: dict[int, int] = {}  # in the torn file -> in the rewritten one
@@ -177,7 +180,8 @@ def _rewrite(path: Path, tally: _BagTally, unflushed: _Unflushed | None,
             elif isinstance(record, Message):
                 output.write(new_channel_ids[record.channel_id], record.data, record.log_time,
                              record.publish_time, record.sequence)
-                last_sequences[record.channel_id] = record.sequence
+                last_sequences[record.channel_id] = max(  # a chunk is sorted by log time
+                    record.sequence, last_sequences.get(record.channel_id, -1))
             elif isinstance(record, Metadata) and record.name == ROSBAG2_METADATA_RECORD:
                 # Its counts are stale (rewritten below); the custom_data is what is kept.
                 serialized = record.metadata.get("serialized_metadata")
@@ -255,6 +259,7 @@ def _repair(folder: Path, files: Sequence[Path], unflushed_by_file: Mapping[Path
             repairs.append(repair)
             custom_data = custom_data or file_custom_data
     write_metadata_yaml(folder, tally.metadata(custom_data))
+    (folder / RESERVE_FILE).unlink(missing_ok=True)  # a killed writer's space reserve
     return RepairReport(folder, tuple(repairs), dict(tally.counts))
 
 
@@ -276,7 +281,8 @@ def complete_interrupted_bag(folder: Path, topics: Mapping[int, Topic],
 
 
 def main(argv: list[str] | None = None) -> int:
-    """repair-bag <folder>...: complete bags left by a killed recorder, rewrite damaged ones."""
+    """repair-bag <folder>...: complete bags left by a killed recorder, rewrite damaged ones;
+    then name the steps the bag lacks (by their stamps), whatever lost them."""
     parser = argparse.ArgumentParser(prog="repair-bag", description=main.__doc__)
     parser.add_argument("folders", nargs="+", type=Path, metavar="folder")
     arguments = parser.parse_args(argv)
@@ -284,6 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     for folder in arguments.folders:
         try:
             print(repair_bag(folder))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BagWarning)
+                print(f"  steps: {describe(step_report(folder), folder)}")
         except (BagError, OSError) as exc:
             print(f"repair-bag: {exc}", file=sys.stderr)
             status = 1
