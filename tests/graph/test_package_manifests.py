@@ -17,7 +17,8 @@ ROSDEP_KEYS = {"cython": "cython3", "numpy": "python3-numpy", "scipy": "python3-
                "mcap": "python3-mcap-pip", "mcap_ros2": "python3-mcap-ros2-support-pip",
                "dask": "python3-distributed",  # dask.distributed (it depends on dask)
                "lz4": "python3-lz4", "zstandard": "python3-zstandard",
-               "foxglove": "python3-foxglove-sdk-pip", "websockets": "python3-websockets"}
+               "foxglove": "python3-foxglove-sdk-pip", "websockets": "python3-websockets",
+               "rosbags": "python3-rosbags-pip"}
 ROS_PACKAGES = {"rclpy", "ament_index_python", "builtin_interfaces", "std_msgs", "std_srvs",
                 "sensor_msgs", "trajectory_msgs", "diagnostic_msgs", "rosgraph_msgs",
                 "rcl_interfaces", "launch", "launch_ros", *PACKAGES}
