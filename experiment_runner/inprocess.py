@@ -9,9 +9,10 @@ step and lists the drive and alarm changes as its diagnostics.
 
 Each step is one period of the objects the nodes step: the reference's sample, the law's period
 (``LawPeriod.step``), the servo alarms' ``passes``, the drives' ``period`` (and the machine's in
-it). For the laws we ship, ``run_steps`` takes them, compiled with them (this module is typed by
-``inprocess.pxd``); a user's law goes through ``ServoAlarms.command`` and ``Drives.advance`` with
-the measurement and reference objects, as the controller and plant nodes do.
+it). For the laws we ship, ``run_steps`` takes them, compiled with them (typed by its
+``@cython.locals``, calling the stages' functions at C level); a user's law goes through
+``ServoAlarms.command`` and ``Drives.advance`` with the measurement and reference objects, as
+the controller and plant nodes do.
 """
 from collections.abc import Callable, Iterable, Mapping
 
