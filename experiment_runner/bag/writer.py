@@ -72,6 +72,8 @@ INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
 
 
 RESERVE_FILE = ".space_reserve"
+INTEGER_DIGITS = 20
+"""The most characters an integer of metadata.yaml takes (an int64, with its sign)."""
 RESERVE_BYTES = 64 * 1024  # metadata.yaml twice (its temporary copy), the runner's last lines
 
 
@@ -502,6 +504,7 @@ class BagWriter:
         self.dropped = 0  # messages not written because the disk was full
         self._guard = SpaceGuard(self.folder) if space_guard else None
         self._chunks = 0  # in the finished files, for the summary estimate
+        self._sizes_key, self._sizes = None, (0, 0)  # _summary_sizes' cache
         if self._guard is not None:
             self._guard.summary_estimate = self._summary_estimate
         self._open_file()
@@ -573,10 +576,23 @@ class BagWriter:
         """A bound of what closing the file writes: its summary (schemas and channels again,
         one index per chunk, statistics), its metadata record, and metadata.yaml."""
         chunks = self._chunks + (self._file.chunks if self._file is not None else 0) + 1
-        topics = sum(len(t.definition) + len(t.name) + 160 + len(serialize_qos_profiles(
-            t.qos_profiles)) for t in self._topics.values())
-        metadata = len(serialize_bag_metadata(self._metadata()))
+        topics, metadata = self._summary_sizes()
         return 2 * topics + 2 * metadata + chunks * (160 + 24 * len(self._topics)) + 4096
+
+    def _summary_sizes(self) -> tuple[int, int]:
+        """The topics' part of the summary and a bound of the metadata's YAML, serialized only
+        when a topic or a file is added (the estimate runs before every chunk): the metadata's
+        text grows between only through its integers (counts, times), each of at most
+        ``INTEGER_DIGITS`` digits."""
+        key = (len(self._topics), len(self._finished_files))
+        if self._sizes_key != key:
+            topics = sum(len(t.definition) + len(t.name) + 160 + len(serialize_qos_profiles(
+                t.qos_profiles)) for t in self._topics.values())
+            integers = 3 + len(self._topics) + 3 * (len(self._finished_files) + 1)
+            metadata = (len(serialize_bag_metadata(self._metadata()))
+                        + INTEGER_DIGITS * integers)
+            self._sizes_key, self._sizes = key, (topics, metadata)
+        return self._sizes
 
     def _stop_for_disk_full(self, exc: DiskFullError) -> None:
         self._write_interrupted = False
